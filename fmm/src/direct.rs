@@ -1,0 +1,340 @@
+//! Direct O(N·M) summation for any kernel: the oracle of every accuracy test and the P2P (near-field)
+//! engine of the FMM.
+//!
+//! With r = x − y_p and D_n = D_n(|r|) from [`Kernel::pair_factors`], one target accumulates
+//! (see `kernel` module doc for the derivation)
+//!   u_i  += D_1 (r × α)_i − s D_1 r_i + D_2 (m·r) r_i + D_1 m_i,
+//!   ∂_j u_i += D_2 r_j (r × α)_i + D_1 ε_ijl α_l − s (D_2 r_i r_j + D_1 δ_ij)
+//!            + D_3 (m·r) r_i r_j + D_2 (m_j r_i + m_i r_j + (m·r) δ_ij).
+//!
+//! Layout: sources in structure-of-arrays form ([`SourceSoa`]); the pair loop runs over
+//! [`LANES`] sources at a time into per-lane accumulators, so that it vectorises without
+//! reassociating floating-point sums; lanes are summed in a fixed order at the end, making results
+//! independent of the thread count.
+
+use rayon::prelude::{IndexedParallelIterator, IntoParallelRefMutIterator, ParallelIterator};
+
+use crate::error::FmmError;
+use crate::geom::{Mat3, Vec3};
+use crate::kernel::{Kernel, Output};
+use crate::params::Par;
+use crate::sources::{Field, Sources, Targets};
+
+/// Sources processed together by the vectorised pair loop.
+pub const LANES: usize = 8;
+
+/// Source particles in structure-of-arrays form. Absent strength kinds have empty vectors.
+#[derive(Clone, Debug, Default)]
+pub struct SourceSoa {
+    /// Coordinates.
+    pub pos: [Vec<f64>; 3],
+    /// Vortex strength components (empty when absent).
+    pub alpha: [Vec<f64>; 3],
+    /// Scalar source strengths (empty when absent).
+    pub source: Vec<f64>,
+    /// Dipole moment components (empty when absent).
+    pub dipole: [Vec<f64>; 3],
+}
+
+impl SourceSoa {
+    /// Fills from `sources` taken in the order `perm` (tree order); `perm = None` keeps the order.
+    pub fn fill(&mut self, sources: &Sources<'_>, perm: Option<&[u32]>) {
+        let n = sources.len();
+        let order = |i: usize| perm.map_or(i, |p| p[i] as usize);
+        for d in 0..3 {
+            self.pos[d].clear();
+            self.pos[d].extend((0..n).map(|i| sources.positions[order(i)][d]));
+            self.alpha[d].clear();
+            self.dipole[d].clear();
+            if let Some(a) = sources.vortex {
+                self.alpha[d].extend((0..n).map(|i| a[order(i)][d]));
+            }
+            if let Some(m) = sources.dipole {
+                self.dipole[d].extend((0..n).map(|i| m[order(i)][d]));
+            }
+        }
+        self.source.clear();
+        if let Some(s) = sources.source {
+            self.source.extend((0..n).map(|i| s[order(i)]));
+        }
+    }
+
+    /// Number of sources.
+    pub fn len(&self) -> usize {
+        self.pos[0].len()
+    }
+
+    /// Whether there are no sources.
+    pub fn is_empty(&self) -> bool {
+        self.pos[0].is_empty()
+    }
+}
+
+/// Velocity and gradient accumulated at one target.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PointField {
+    /// Velocity.
+    pub u: [f64; 3],
+    /// Gradient, row-major: g[3 i + j] = ∂u_i/∂x_j.
+    pub g: [f64; 9],
+}
+
+impl PointField {
+    /// Converts to nalgebra types.
+    pub fn to_vec3(&self) -> Vec3 {
+        Vec3::new(self.u[0], self.u[1], self.u[2])
+    }
+    /// The gradient as a matrix.
+    pub fn to_mat3(&self) -> Mat3 {
+        Mat3::from_row_slice(&self.g)
+    }
+}
+
+/// Which strength kinds and outputs a pair loop handles (monomorphised).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct PairMode {
+    pub gradient: bool,
+    pub vortex: bool,
+    pub source: bool,
+    pub dipole: bool,
+}
+
+impl PairMode {
+    pub fn new(src: &SourceSoa, output: Output) -> Self {
+        Self {
+            gradient: output.has_gradient(),
+            vortex: !src.alpha[0].is_empty(),
+            source: !src.source.is_empty(),
+            dipole: !src.dipole[0].is_empty(),
+        }
+    }
+}
+
+/// Adds the field of sources `range` of `src` at target `x` to `out`.
+#[inline]
+pub(crate) fn p2p<K: Kernel>(
+    kernel: &K,
+    mode: PairMode,
+    src: &SourceSoa,
+    range: std::ops::Range<usize>,
+    x: [f64; 3],
+    out: &mut PointField,
+) {
+    macro_rules! go {
+        ($g:literal, $v:literal, $s:literal, $d:literal) => {
+            p2p_mode::<K, $g, $v, $s, $d>(kernel, src, range, x, out)
+        };
+    }
+    match (mode.gradient, mode.vortex, mode.source, mode.dipole) {
+        (false, true, false, false) => go!(false, true, false, false),
+        (true, true, false, false) => go!(true, true, false, false),
+        (false, _, _, _) => go!(false, true, true, true),
+        (true, _, _, _) => go!(true, true, true, true),
+    }
+}
+
+/// Lane accumulators of one target.
+struct Acc {
+    u: [[f64; LANES]; 3],
+    g: [[f64; LANES]; 9],
+}
+
+#[inline(always)]
+fn p2p_mode<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
+    kernel: &K,
+    src: &SourceSoa,
+    range: std::ops::Range<usize>,
+    x: [f64; 3],
+    out: &mut PointField,
+) {
+    let mut acc = Acc {
+        u: [[0.0; LANES]; 3],
+        g: [[0.0; LANES]; 9],
+    };
+    let (start, end) = (range.start, range.end);
+    let n_full = (end - start) / LANES * LANES;
+    let mut j = start;
+    while j < start + n_full {
+        let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, LANES);
+        pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, &chunk, x, &mut acc);
+        j += LANES;
+    }
+    if j < end {
+        let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, end - j);
+        pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, &chunk, x, &mut acc);
+    }
+    for c in 0..3 {
+        out.u[c] += acc.u[c].iter().sum::<f64>();
+    }
+    if GRAD {
+        for c in 0..9 {
+            out.g[c] += acc.g[c].iter().sum::<f64>();
+        }
+    }
+}
+
+/// Up to LANES sources copied into fixed-size arrays; unused lanes have zero strength.
+struct Chunk<const VORT: bool, const SRC: bool, const DIP: bool> {
+    y: [[f64; LANES]; 3],
+    a: [[f64; LANES]; 3],
+    s: [f64; LANES],
+    m: [[f64; LANES]; 3],
+}
+
+impl<const VORT: bool, const SRC: bool, const DIP: bool> Chunk<VORT, SRC, DIP> {
+    #[inline(always)]
+    fn load(src: &SourceSoa, j: usize, n: usize) -> Self {
+        let mut c = Self {
+            y: [[0.0; LANES]; 3],
+            a: [[0.0; LANES]; 3],
+            s: [0.0; LANES],
+            m: [[0.0; LANES]; 3],
+        };
+        for d in 0..3 {
+            // Padding lanes sit on the first source of the chunk: a finite separation, zero strength.
+            c.y[d] = [src.pos[d][j]; LANES];
+            c.y[d][..n].copy_from_slice(&src.pos[d][j..j + n]);
+            if VORT && !src.alpha[d].is_empty() {
+                c.a[d][..n].copy_from_slice(&src.alpha[d][j..j + n]);
+            }
+            if DIP && !src.dipole[d].is_empty() {
+                c.m[d][..n].copy_from_slice(&src.dipole[d][j..j + n]);
+            }
+        }
+        if SRC && !src.source.is_empty() {
+            c.s[..n].copy_from_slice(&src.source[j..j + n]);
+        }
+        c
+    }
+}
+
+#[inline(always)]
+fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
+    kernel: &K,
+    c: &Chunk<VORT, SRC, DIP>,
+    x: [f64; 3],
+    acc: &mut Acc,
+) {
+    for l in 0..LANES {
+        let r = [x[0] - c.y[0][l], x[1] - c.y[1][l], x[2] - c.y[2][l]];
+        let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+        let f = kernel.pair_factors(r2);
+        if VORT {
+            let a = [c.a[0][l], c.a[1][l], c.a[2][l]];
+            let rxa = [
+                r[1] * a[2] - r[2] * a[1],
+                r[2] * a[0] - r[0] * a[2],
+                r[0] * a[1] - r[1] * a[0],
+            ];
+            for i in 0..3 {
+                acc.u[i][l] += f.d1 * rxa[i];
+            }
+            if GRAD {
+                for i in 0..3 {
+                    let t = f.d2 * rxa[i];
+                    for j in 0..3 {
+                        acc.g[3 * i + j][l] += t * r[j];
+                    }
+                }
+                let da = [f.d1 * a[0], f.d1 * a[1], f.d1 * a[2]];
+                // D_1 ε_ijl α_l: (0,1) → α_z, (0,2) → −α_y, (1,2) → α_x, antisymmetric.
+                acc.g[1][l] += da[2];
+                acc.g[3][l] -= da[2];
+                acc.g[2][l] -= da[1];
+                acc.g[6][l] += da[1];
+                acc.g[5][l] += da[0];
+                acc.g[7][l] -= da[0];
+            }
+        }
+        if SRC {
+            let s = c.s[l];
+            for i in 0..3 {
+                acc.u[i][l] -= s * f.d1 * r[i];
+            }
+            if GRAD {
+                for i in 0..3 {
+                    let t = s * f.d2 * r[i];
+                    for j in 0..3 {
+                        acc.g[3 * i + j][l] -= t * r[j];
+                    }
+                    acc.g[4 * i][l] -= s * f.d1;
+                }
+            }
+        }
+        if DIP {
+            let m = [c.m[0][l], c.m[1][l], c.m[2][l]];
+            let mr = m[0] * r[0] + m[1] * r[1] + m[2] * r[2];
+            for i in 0..3 {
+                acc.u[i][l] += f.d2 * mr * r[i] + f.d1 * m[i];
+            }
+            if GRAD {
+                for i in 0..3 {
+                    for j in 0..3 {
+                        acc.g[3 * i + j][l] += f.d3 * mr * r[i] * r[j] + f.d2 * (m[j] * r[i] + m[i] * r[j]);
+                    }
+                    acc.g[4 * i][l] += f.d2 * mr;
+                }
+            }
+        }
+    }
+}
+
+/// Validates all inputs of an evaluation (shared by the direct sum and the FMM).
+pub(crate) fn validate_inputs<K: Kernel>(
+    kernel: &K,
+    sources: &Sources<'_>,
+    targets: &Targets<'_>,
+) -> Result<(), FmmError> {
+    kernel.validate()?;
+    sources.validate()?;
+    targets.validate()
+}
+
+/// Direct sum: the field of every source at every target, in the caller's order.
+///
+/// Cost O(N·M); parallel over blocks of targets (results identical for every thread count).
+///
+/// # Example
+/// ```
+/// use vortex_fmm::{direct, Gaussian, Output, Par, Sources, Targets, Vec3};
+/// let x = [Vec3::new(0.0, 0.0, 0.0)];
+/// let a = [Vec3::new(0.0, 0.0, 1.0)];
+/// let probe = [Vec3::new(1.0, 0.0, 0.0)];
+/// let k = Gaussian::new(0.1).unwrap();
+/// let f = direct::evaluate(&k, &Sources::new(&x).with_vortex(&a), Targets::Points(&probe), Output::Velocity, Par::Seq).unwrap();
+/// // Far from the core, the point-vortex value −(1/4π) r×α/r³ = (0, 1/4π, 0).
+/// assert!((f.velocity[0].y - 1.0 / (4.0 * std::f64::consts::PI)).abs() < 1e-12);
+/// ```
+pub fn evaluate<K: Kernel>(
+    kernel: &K,
+    sources: &Sources<'_>,
+    targets: Targets<'_>,
+    output: Output,
+    par: Par,
+) -> Result<Field, FmmError> {
+    validate_inputs(kernel, sources, &targets)?;
+    let mut soa = SourceSoa::default();
+    soa.fill(sources, None);
+    let points: &[Vec3] = match targets {
+        Targets::Sources => sources.positions,
+        Targets::Points(p) => p,
+    };
+    let mut acc = vec![PointField::default(); points.len()];
+    let mode = PairMode::new(&soa, output);
+    let one = |(i, out): (usize, &mut PointField)| {
+        let x = points[i];
+        p2p(kernel, mode, &soa, 0..soa.len(), [x.x, x.y, x.z], out);
+    };
+    match par {
+        Par::Seq => acc.iter_mut().enumerate().for_each(one),
+        Par::Rayon => acc.par_iter_mut().with_min_len(16).enumerate().for_each(one),
+    }
+    let mut field = Field::zeros(points.len(), output.has_gradient());
+    for (i, a) in acc.iter().enumerate() {
+        field.velocity[i] = a.to_vec3();
+        if output.has_gradient() {
+            field.gradient[i] = a.to_mat3();
+        }
+    }
+    Ok(field)
+}

@@ -1,0 +1,107 @@
+//! Typed errors of the public API. Every input is checked once, before any work, and a bad value is
+//! reported with the quantity and the index where it was found.
+
+use thiserror::Error;
+
+/// The input quantity an error refers to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Quantity {
+    /// Source positions.
+    SourcePosition,
+    /// Target positions.
+    TargetPosition,
+    /// Vortex strengths α.
+    VortexStrength,
+    /// Scalar source strengths.
+    SourceStrength,
+    /// Dipole moments.
+    DipoleMoment,
+    /// The kernel's core size σ (or δ).
+    CoreSize,
+}
+
+impl std::fmt::Display for Quantity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = match self {
+            Quantity::SourcePosition => "source position",
+            Quantity::TargetPosition => "target position",
+            Quantity::VortexStrength => "vortex strength",
+            Quantity::SourceStrength => "source strength",
+            Quantity::DipoleMoment => "dipole moment",
+            Quantity::CoreSize => "core size",
+        };
+        f.write_str(s)
+    }
+}
+
+/// A problem with the FMM parameters.
+#[derive(Clone, Debug, PartialEq, Error)]
+#[non_exhaustive]
+pub enum ParamError {
+    /// The expansion order exceeds what the engine supports.
+    #[error("expansion order {order} exceeds the maximum {max}; choose order in 0..={max}")]
+    OrderTooHigh {
+        /// Requested order.
+        order: usize,
+        /// Largest supported order.
+        max: usize,
+    },
+    /// θ must lie in [0, 1).
+    #[error("opening angle theta = {theta} is outside [0, 1); use e.g. 0.5 (smaller is more accurate)")]
+    InvalidTheta {
+        /// Requested θ.
+        theta: f64,
+    },
+    /// The leaf size must be at least 1.
+    #[error("leaf size must be at least 1 (got 0); typical values are 16..128")]
+    ZeroLeafSize,
+    /// The tree depth limit must be in 1..=MAX_DEPTH.
+    #[error("max_depth = {depth} is outside 1..={max}")]
+    InvalidDepth {
+        /// Requested depth.
+        depth: usize,
+        /// Largest supported depth.
+        max: usize,
+    },
+}
+
+/// Errors returned by the public API of `vortex-fmm`.
+#[derive(Clone, Debug, PartialEq, Error)]
+#[non_exhaustive]
+pub enum FmmError {
+    /// A NaN or infinite value in an input array.
+    #[error("non-finite {what} at index {index}: every component must be a finite number")]
+    NonFinite {
+        /// Which input.
+        what: Quantity,
+        /// Index of the first offending element.
+        index: usize,
+    },
+    /// A mollified kernel was given a core size that is not strictly positive and finite.
+    #[error(
+        "invalid core size {value} (index {index}): a mollified kernel needs a finite core size > 0; \
+         use the singular kernel for point vortices"
+    )]
+    InvalidCoreSize {
+        /// Index of the particle (0 for a uniform core size).
+        index: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// Two arrays that must have the same length do not.
+    #[error("{what} has length {got} but {expected} was expected (one per source position)")]
+    LengthMismatch {
+        /// Which input.
+        what: Quantity,
+        /// Required length.
+        expected: usize,
+        /// Given length.
+        got: usize,
+    },
+    /// Invalid FMM parameters.
+    #[error("invalid FMM parameters: {0}")]
+    InvalidParams(#[from] ParamError),
+    /// A requested feature is not available in this version.
+    #[error("unsupported: {0}")]
+    Unsupported(&'static str),
+}

@@ -1,0 +1,278 @@
+//! The FMM evaluation: validate → trees → upward pass → interactions and downward pass per target
+//! subtree → scatter to the caller's order.
+
+use std::time::Instant;
+
+use rayon::prelude::{IntoParallelIterator, ParallelIterator};
+
+use crate::direct::{PairMode, PointField, validate_inputs};
+use crate::error::FmmError;
+use crate::expansion::MultiIndexTable;
+use crate::expansion::derivatives::TensorScratch;
+use crate::kernel::{Kernel, Output};
+use crate::params::{FmmParams, Par};
+use crate::passes::{Downward, upward_subtree, upward_top_cell};
+use crate::sources::{Field, Sources, Targets};
+use crate::traversal::{Counts, Scene, TaskOutput};
+use crate::tree::{Octree, TreeLimits, task_roots};
+use crate::workspace::Workspace;
+
+/// Number of independent subtrees the work is cut into (fixed, so results never depend on threads).
+const MIN_TASKS: usize = 96;
+
+/// Diagnostics of one evaluation.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Stats {
+    /// Tree builds and source sorting (s).
+    pub t_build_s: f64,
+    /// Upward pass (s).
+    pub t_upward_s: f64,
+    /// Traversal with M2L and P2P, and the downward pass (s).
+    pub t_interact_s: f64,
+    /// Whole evaluation including validation and scatter (s).
+    pub t_total_s: f64,
+    /// Number of M2L translations.
+    pub n_m2l: u64,
+    /// Number of particle–particle pairs in the near field.
+    pub n_p2p_pairs: u64,
+    /// Source-tree depth.
+    pub depth: usize,
+    /// Source-tree leaves.
+    pub n_leaves: usize,
+}
+
+/// A fast multipole evaluator for kernel `K`, keeping its workspace between calls.
+///
+/// # Example
+/// ```
+/// use vortex_fmm::{direct, Fmm, FmmParams, Gaussian, Output, Par, Sources, Targets, Vec3};
+/// let n = 2000;
+/// let x: Vec<Vec3> = (0..n).map(|i| { let t = i as f64; Vec3::new((t * 0.37).sin(), (t * 0.71).cos(), (t * 0.13).sin()) }).collect();
+/// let a: Vec<Vec3> = (0..n).map(|i| Vec3::new(1.0, (i % 3) as f64, -0.5)).collect();
+/// let kernel = Gaussian::new(0.05).unwrap();
+/// let mut fmm = Fmm::new(kernel, FmmParams::with_order_theta(8, 0.5)).unwrap();
+/// let sources = Sources::new(&x).with_vortex(&a);
+/// let (field, _stats) = fmm.evaluate(&sources, Targets::Sources, Output::Velocity).unwrap();
+/// let exact = direct::evaluate(fmm.kernel(), &sources, Targets::Sources, Output::Velocity, Par::Rayon).unwrap();
+/// let err: f64 = field.velocity.iter().zip(&exact.velocity).map(|(u, v)| (u - v).norm_squared()).sum::<f64>().sqrt();
+/// let norm: f64 = exact.velocity.iter().map(|v| v.norm_squared()).sum::<f64>().sqrt();
+/// assert!(err / norm < 1e-5);
+/// ```
+#[derive(Clone, Debug)]
+pub struct Fmm<K: Kernel> {
+    kernel: K,
+    params: FmmParams,
+    ws: Workspace,
+}
+
+impl<K: Kernel> Fmm<K> {
+    /// A new evaluator; checks the kernel and the parameters.
+    pub fn new(kernel: K, params: FmmParams) -> Result<Self, FmmError> {
+        kernel.validate()?;
+        params.validate()?;
+        Ok(Self {
+            kernel,
+            params,
+            ws: Workspace::default(),
+        })
+    }
+
+    /// The kernel.
+    pub fn kernel(&self) -> &K {
+        &self.kernel
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &FmmParams {
+        &self.params
+    }
+
+    /// Changes the parameters (the workspace is kept).
+    pub fn set_params(&mut self, params: FmmParams) -> Result<(), FmmError> {
+        params.validate()?;
+        self.params = params;
+        Ok(())
+    }
+
+    /// The workspace (e.g. to read its memory footprint).
+    pub fn workspace(&self) -> &Workspace {
+        &self.ws
+    }
+
+    /// Evaluates the field of `sources` at `targets`; see [`evaluate_into`](Self::evaluate_into).
+    pub fn evaluate(
+        &mut self,
+        sources: &Sources<'_>,
+        targets: Targets<'_>,
+        output: Output,
+    ) -> Result<(Field, Stats), FmmError> {
+        let mut field = Field::default();
+        let stats = self.evaluate_into(sources, targets, output, &mut field)?;
+        Ok((field, stats))
+    }
+
+    /// Evaluates the field of `sources` at `targets` into `field` (overwritten, caller's order).
+    ///
+    /// All inputs are validated first; on error nothing is computed and `field` is untouched.
+    pub fn evaluate_into(
+        &mut self,
+        sources: &Sources<'_>,
+        targets: Targets<'_>,
+        output: Output,
+        field: &mut Field,
+    ) -> Result<Stats, FmmError> {
+        let start = Instant::now();
+        validate_inputs(&self.kernel, sources, &targets)?;
+        let mut stats = Stats::default();
+        let table = self.ws.table_for(self.params.order);
+        self.build_trees(sources, targets);
+        stats.t_build_s = start.elapsed().as_secs_f64();
+        self.upward_pass(&table);
+        stats.t_upward_s = start.elapsed().as_secs_f64() - stats.t_build_s;
+        let counts = self.interactions(&table, output, targets);
+        stats.t_interact_s = start.elapsed().as_secs_f64() - stats.t_build_s - stats.t_upward_s;
+        self.scatter(targets, output, field);
+        stats.n_m2l = counts.m2l;
+        stats.n_p2p_pairs = counts.p2p_pairs;
+        stats.depth = self.ws.source_tree.depth();
+        stats.n_leaves = self.ws.source_tree.n_leaves();
+        stats.t_total_s = start.elapsed().as_secs_f64();
+        Ok(stats)
+    }
+
+    fn build_trees(&mut self, sources: &Sources<'_>, targets: Targets<'_>) {
+        let limits = TreeLimits {
+            leaf_size: self.params.leaf_size,
+            max_depth: self.params.max_depth,
+        };
+        self.ws.source_tree.rebuild(sources.positions, limits);
+        self.ws.soa.fill(sources, Some(&self.ws.source_tree.perm));
+        if let Targets::Points(points) = targets {
+            self.ws.target_tree.rebuild(points, limits);
+        }
+    }
+
+    fn upward_pass(&mut self, table: &MultiIndexTable) {
+        let n = table.len();
+        let ws = &mut self.ws;
+        let tree = &ws.source_tree;
+        ws.multipoles.clear();
+        ws.multipoles.resize(tree.cells.len() * n, [0.0; 4]);
+        let tasks = task_roots(tree, MIN_TASKS);
+        let slices = carve(&mut ws.multipoles, n, tree, &tasks);
+        let soa = &ws.soa;
+        run(self.params.par, slices, |(root, m)| {
+            upward_subtree(tree, soa, table, root, m)
+        });
+        let mut in_task = vec![false; tree.cells.len()];
+        for &t in &tasks {
+            in_task[t as usize..tree.cells[t as usize].subtree_end as usize].fill(true);
+        }
+        for id in (0..tree.cells.len() as u32).rev().filter(|&id| !in_task[id as usize]) {
+            upward_top_cell(tree, table, id, &mut ws.multipoles);
+        }
+    }
+
+    fn interactions(&mut self, table: &MultiIndexTable, output: Output, targets: Targets<'_>) -> Counts {
+        let n = table.len();
+        let ws = &mut self.ws;
+        let target_tree: &Octree = match targets {
+            Targets::Sources => &ws.source_tree,
+            Targets::Points(_) => &ws.target_tree,
+        };
+        ws.acc.clear();
+        ws.acc.resize(target_tree.perm.len(), PointField::default());
+        ws.locals.clear();
+        ws.locals.resize(target_tree.cells.len() * n, [0.0; 4]);
+        if ws.source_tree.cells.is_empty() || target_tree.cells.is_empty() {
+            return Counts::default();
+        }
+        let scene = Scene {
+            kernel: &self.kernel,
+            table,
+            sources: &ws.source_tree,
+            targets: target_tree,
+            soa: &ws.soa,
+            multipoles: &ws.multipoles,
+            theta: self.params.theta,
+            mode: PairMode::new(&ws.soa, output),
+        };
+        let tasks = task_roots(target_tree, MIN_TASKS);
+        let local_slices = carve(&mut ws.locals, n, target_tree, &tasks);
+        let mut outputs = Vec::with_capacity(tasks.len());
+        let mut acc_rest: &mut [PointField] = &mut ws.acc;
+        let mut consumed = 0;
+        for (root, locals) in local_slices {
+            let cell = &target_tree.cells[root as usize];
+            let rest = std::mem::take(&mut acc_rest);
+            let (_, rest) = rest.split_at_mut(cell.begin as usize - consumed);
+            let (acc, rest) = rest.split_at_mut(cell.len());
+            acc_rest = rest;
+            consumed = cell.end as usize;
+            let n_cells = (cell.subtree_end - root) as usize;
+            outputs.push(TaskOutput {
+                root,
+                first_target: cell.begin as usize,
+                locals,
+                has_local: vec![false; n_cells],
+                acc,
+                tensor: vec![0.0; n],
+                scratch: TensorScratch::default(),
+                counts: Counts::default(),
+            });
+        }
+        let source_root = 0;
+        let down = Downward {
+            tree: target_tree,
+            table,
+            gradient: output.has_gradient(),
+        };
+        let counts = run(self.params.par, outputs, |mut out| {
+            scene.interact(out.root, source_root, &mut out);
+            down.run(out.root, out.locals, &mut out.has_local, out.acc, out.first_target);
+            out.counts
+        });
+        counts.into_iter().fold(Counts::default(), |a, c| Counts {
+            m2l: a.m2l + c.m2l,
+            p2p_pairs: a.p2p_pairs + c.p2p_pairs,
+        })
+    }
+
+    fn scatter(&self, targets: Targets<'_>, output: Output, field: &mut Field) {
+        let tree = match targets {
+            Targets::Sources => &self.ws.source_tree,
+            Targets::Points(_) => &self.ws.target_tree,
+        };
+        field.reset(tree.perm.len(), output.has_gradient());
+        for (acc, &i) in self.ws.acc.iter().zip(&tree.perm) {
+            field.velocity[i as usize] = acc.to_vec3();
+            if output.has_gradient() {
+                field.gradient[i as usize] = acc.to_mat3();
+            }
+        }
+    }
+}
+
+/// Splits a per-cell coefficient array (n per cell) into the disjoint slices of the task subtrees.
+fn carve<'a, T>(data: &'a mut [T], n: usize, tree: &Octree, tasks: &[u32]) -> Vec<(u32, &'a mut [T])> {
+    let mut out = Vec::with_capacity(tasks.len());
+    let mut rest = data;
+    let mut consumed = 0usize;
+    for &root in tasks {
+        let end = tree.cells[root as usize].subtree_end as usize;
+        let (_, tail) = rest.split_at_mut((root as usize - consumed) * n);
+        let (mine, tail) = tail.split_at_mut((end - root as usize) * n);
+        out.push((root, mine));
+        rest = tail;
+        consumed = end;
+    }
+    out
+}
+
+/// Runs `f` on every item, in parallel or not; results in item order.
+fn run<T: Send, R: Send>(par: Par, items: Vec<T>, f: impl Fn(T) -> R + Sync + Send) -> Vec<R> {
+    match par {
+        Par::Seq => items.into_iter().map(f).collect(),
+        Par::Rayon => items.into_par_iter().map(f).collect(),
+    }
+}

@@ -1,0 +1,147 @@
+//! Cartesian derivative tensors ∂^k G(R) of a radial kernel for all |k| ≤ p, from its radial
+//! derivative sequence D_n (DESIGN §4.2–4.3).
+//!
+//! With f_n(x) = D_n(|x|) and ∂_i f_n = x_i f_{n+1}, the Leibniz rule gives the recurrence
+//!   A_n[k] = x_i A_{n+1}[k − e_i] + (k_i − 1) A_{n+1}[k − 2e_i],   A_n[0] = D_n,
+//! where A_n[k] = ∂^k f_n and i is any direction with k_i ≥ 1. ∂^k G = A_0[k] needs A_n[k] for
+//! |k| ≤ p − n only, C(p+4, 4) operations in all. It agrees with the closed (Hermite-type) form
+//!   ∂^k G(x) = Σ_{j : 2j ≤ k} k! / ((k−2j)! j! 2^|j|) x^(k−2j) D_{|k|−|j|}(|x|),
+//! which the tests check, together with finite differences.
+
+use super::multi_index::{MultiIndexTable, NONE, n_coefficients};
+use crate::kernel::Kernel;
+
+/// Scratch space for [`derivative_tensor_into`]: two levels of coefficients, plus D_n.
+#[derive(Clone, Debug, Default)]
+pub struct TensorScratch {
+    upper: Vec<f64>,
+    lower: Vec<f64>,
+    radial: Vec<f64>,
+}
+
+/// Writes T[idx(k)] = ∂^k G(R) for every |k| ≤ p into `out` (length ≥ n_coefficients(p)).
+pub fn derivative_tensor_into<K: Kernel>(
+    kernel: &K,
+    table: &MultiIndexTable,
+    r: [f64; 3],
+    scratch: &mut TensorScratch,
+    out: &mut [f64],
+) {
+    let p = table.order();
+    let n = n_coefficients(p);
+    scratch.radial.resize(p + 1, 0.0);
+    kernel.radial_derivatives(r[0] * r[0] + r[1] * r[1] + r[2] * r[2], &mut scratch.radial);
+    scratch.upper.resize(n, 0.0);
+    scratch.lower.resize(n, 0.0);
+    // Level n + 1 lives in `upper` (|k| ≤ p − n − 1); level n is built into `lower`, or into `out`
+    // for the last level, and the buffers are swapped.
+    scratch.upper[0] = scratch.radial[p];
+    for level in (0..p).rev() {
+        let len = n_coefficients(p - level);
+        let dest: &mut [f64] = if level == 0 { out } else { &mut scratch.lower };
+        let next = &scratch.upper;
+        dest[0] = scratch.radial[level];
+        for i in 1..len {
+            let (d, j1, j2, kd) = table.down(i);
+            let mut v = r[d] * next[j1];
+            if j2 != NONE {
+                v += (kd - 1) as f64 * next[j2 as usize];
+            }
+            dest[i] = v;
+        }
+        if level > 0 {
+            std::mem::swap(&mut scratch.upper, &mut scratch.lower);
+        }
+    }
+    if p == 0 {
+        out[0] = scratch.radial[0];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::{Gaussian, Singular};
+
+    fn fact(n: usize) -> f64 {
+        (1..=n).product::<usize>() as f64
+    }
+
+    /// The closed Hermite-type formula of DESIGN §4.3, evaluated term by term.
+    fn hermite<K: Kernel>(kernel: &K, k: [usize; 3], x: [f64; 3]) -> f64 {
+        let deg = k[0] + k[1] + k[2];
+        let mut d = vec![0.0; deg + 1];
+        kernel.radial_derivatives(x[0] * x[0] + x[1] * x[1] + x[2] * x[2], &mut d);
+        let mut sum = 0.0;
+        for j0 in 0..=k[0] / 2 {
+            for j1 in 0..=k[1] / 2 {
+                for j2 in 0..=k[2] / 2 {
+                    let j = [j0, j1, j2];
+                    let jj = j0 + j1 + j2;
+                    let mut c = 1.0;
+                    for a in 0..3 {
+                        c *= fact(k[a]) / (fact(k[a] - 2 * j[a]) * fact(j[a]) * 2f64.powi(j[a] as i32));
+                        c *= x[a].powi((k[a] - 2 * j[a]) as i32);
+                    }
+                    sum += c * d[deg - jj];
+                }
+            }
+        }
+        sum
+    }
+
+    #[test]
+    fn recurrence_matches_hermite_formula() {
+        let x = [0.7, -0.4, 1.1];
+        for p in [0usize, 1, 3, 8] {
+            let table = MultiIndexTable::new(p);
+            let mut out = vec![0.0; table.len()];
+            let mut s = TensorScratch::default();
+            let g = Gaussian::new(0.6).expect("valid sigma");
+            derivative_tensor_into(&Singular, &table, x, &mut s, &mut out);
+            let mut out_g = vec![0.0; table.len()];
+            derivative_tensor_into(&g, &table, x, &mut s, &mut out_g);
+            for i in 0..table.len() {
+                let k = table.multi_index(i);
+                let (hs, hg) = (hermite(&Singular, k, x), hermite(&g, k, x));
+                // Both are sums of O(|k|) terms of mixed sign of similar size: a few hundred ulps
+                // of the largest term at |k| = 8 (|term| ≲ 1e3 · |value| here).
+                assert!((out[i] - hs).abs() <= 1e-11 * hs.abs().max(1.0), "singular k={k:?}");
+                assert!((out_g[i] - hg).abs() <= 1e-11 * hg.abs().max(1.0), "gaussian k={k:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn tensor_matches_finite_differences() {
+        // ∂^(k + e_d) G ≈ [∂^k G(x + h e_d) − ∂^k G(x − h e_d)] / 2h, error O(h²) ≈ 1e-8 relative.
+        let p = 6;
+        let table = MultiIndexTable::new(p);
+        let g = Gaussian::new(0.8).expect("valid sigma");
+        let x = [0.9, 0.3, -0.5];
+        let h = 1e-4;
+        let mut s = TensorScratch::default();
+        let mut t0 = vec![0.0; table.len()];
+        let mut tp = vec![0.0; table.len()];
+        let mut tm = vec![0.0; table.len()];
+        derivative_tensor_into(&g, &table, x, &mut s, &mut t0);
+        for d in 0..3 {
+            let mut xp = x;
+            let mut xm = x;
+            xp[d] += h;
+            xm[d] -= h;
+            derivative_tensor_into(&g, &table, xp, &mut s, &mut tp);
+            derivative_tensor_into(&g, &table, xm, &mut s, &mut tm);
+            for i in 0..n_coefficients(p - 1) {
+                let up = table.up(i)[d] as usize;
+                let fd = (tp[i] - tm[i]) / (2.0 * h);
+                let scale = t0[up].abs().max(t0.iter().take(20).fold(0.0f64, |m, v| m.max(v.abs())));
+                assert!(
+                    (fd - t0[up]).abs() <= 1e-6 * scale,
+                    "i={i} d={d}: fd {fd} vs {}",
+                    t0[up]
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,221 @@
+//! Tables of multi-indices of order ≤ p in graded order, with the index arithmetic every operator
+//! needs: idx(k), idx(k − e_i), idx(a + b), and the monomials y^k/k!.
+
+/// Marker for "no such index".
+pub const NONE: u32 = u32::MAX;
+
+/// Number of multi-indices with |k| ≤ p: (p+1)(p+2)(p+3)/6.
+pub const fn n_coefficients(p: usize) -> usize {
+    (p + 1) * (p + 2) * (p + 3) / 6
+}
+
+/// Precomputed multi-index tables for expansions of order ≤ p.
+#[derive(Clone, Debug)]
+pub struct MultiIndexTable {
+    order: usize,
+    /// The multi-indices in graded order.
+    indices: Vec<[u8; 3]>,
+    /// For |k| ≥ 1: the direction i used by the recurrences (a component with k_i ≥ 1).
+    dir: Vec<u8>,
+    /// idx(k − e_dir).
+    down1: Vec<u32>,
+    /// idx(k − 2 e_dir) or NONE.
+    down2: Vec<u32>,
+    /// idx(k + e_d) for d = 0..3, or NONE when |k| = p.
+    up: Vec<[u32; 3]>,
+    /// Flattened idx(a + b): for each a, the b's with |b| ≤ p − |a| (a prefix), starting at `sum_offset[a]`.
+    sum_idx: Vec<u32>,
+    sum_offset: Vec<usize>,
+}
+
+impl MultiIndexTable {
+    /// Builds the tables for order p.
+    pub fn new(p: usize) -> Self {
+        let n = n_coefficients(p);
+        let mut indices = Vec::with_capacity(n);
+        for deg in 0..=p {
+            for k1 in (0..=deg).rev() {
+                for k2 in (0..=deg - k1).rev() {
+                    indices.push([k1 as u8, k2 as u8, (deg - k1 - k2) as u8]);
+                }
+            }
+        }
+        let lookup = |k: [usize; 3]| -> u32 { index_of(k).map_or(NONE, |i| if i < n { i as u32 } else { NONE }) };
+        let mut dir = vec![0u8; n];
+        let mut down1 = vec![NONE; n];
+        let mut down2 = vec![NONE; n];
+        let mut up = vec![[NONE; 3]; n];
+        for (i, k) in indices.iter().enumerate() {
+            let k = [k[0] as usize, k[1] as usize, k[2] as usize];
+            if let Some(d) = (0..3).find(|&d| k[d] > 0) {
+                dir[i] = d as u8;
+                let mut k1 = k;
+                k1[d] -= 1;
+                down1[i] = lookup(k1);
+                if k1[d] > 0 {
+                    k1[d] -= 1;
+                    down2[i] = lookup(k1);
+                }
+            }
+            for d in 0..3 {
+                let mut kp = k;
+                kp[d] += 1;
+                up[i][d] = lookup(kp);
+            }
+        }
+        let mut sum_idx = Vec::new();
+        let mut sum_offset = Vec::with_capacity(n);
+        for a in &indices {
+            sum_offset.push(sum_idx.len());
+            let deg_a = (a[0] + a[1] + a[2]) as usize;
+            for b in &indices[..n_coefficients(p - deg_a)] {
+                sum_idx.push(lookup([
+                    (a[0] + b[0]) as usize,
+                    (a[1] + b[1]) as usize,
+                    (a[2] + b[2]) as usize,
+                ]));
+            }
+        }
+        Self {
+            order: p,
+            indices,
+            dir,
+            down1,
+            down2,
+            up,
+            sum_idx,
+            sum_offset,
+        }
+    }
+
+    /// The order p.
+    pub fn order(&self) -> usize {
+        self.order
+    }
+
+    /// Number of coefficients, n_coefficients(p).
+    pub fn len(&self) -> usize {
+        self.indices.len()
+    }
+
+    /// Always false (order 0 has one coefficient).
+    pub fn is_empty(&self) -> bool {
+        self.indices.is_empty()
+    }
+
+    /// The multi-index at position `i`.
+    pub fn multi_index(&self, i: usize) -> [usize; 3] {
+        let k = self.indices[i];
+        [k[0] as usize, k[1] as usize, k[2] as usize]
+    }
+
+    /// |k| of the multi-index at position `i`.
+    pub fn degree(&self, i: usize) -> usize {
+        let k = self.indices[i];
+        (k[0] + k[1] + k[2]) as usize
+    }
+
+    /// Position of multi-index k, if |k| ≤ p.
+    pub fn index(&self, k: [usize; 3]) -> Option<usize> {
+        index_of(k).filter(|&i| i < self.len())
+    }
+
+    /// idx(a + b) for every b with |b| ≤ p − |a|, in graded order of b.
+    #[inline]
+    pub fn sums(&self, a: usize) -> &[u32] {
+        let start = self.sum_offset[a];
+        let len = n_coefficients(self.order - self.degree(a));
+        &self.sum_idx[start..start + len]
+    }
+
+    /// idx(k + e_d) for d = 0, 1, 2 (NONE beyond order p).
+    #[inline]
+    pub fn up(&self, i: usize) -> [u32; 3] {
+        self.up[i]
+    }
+
+    /// Recurrence data for |k| ≥ 1: (direction i, idx(k − e_i), idx(k − 2e_i) or NONE, k_i).
+    #[inline]
+    pub fn down(&self, i: usize) -> (usize, usize, u32, usize) {
+        let d = self.dir[i] as usize;
+        (d, self.down1[i] as usize, self.down2[i], self.indices[i][d] as usize)
+    }
+
+    /// Writes y^k / k! for every |k| ≤ `degree` into `out` (a prefix of the table's order).
+    ///
+    /// Recurrence: y^k/k! = (y_i / k_i) · y^(k−e_i)/(k−e_i)!.
+    pub fn scaled_monomials_into(&self, y: [f64; 3], degree: usize, out: &mut [f64]) {
+        let n = n_coefficients(degree);
+        out[0] = 1.0;
+        for i in 1..n {
+            let (d, j, _, kd) = self.down(i);
+            out[i] = out[j] * y[d] / kd as f64;
+        }
+    }
+}
+
+/// Position of k in graded order: offset of its degree plus its rank within the degree.
+fn index_of(k: [usize; 3]) -> Option<usize> {
+    let deg = k[0] + k[1] + k[2];
+    let before_degree = n_coefficients(deg) - (deg + 1) * (deg + 2) / 2;
+    // Within a degree, k1 runs from deg down to 0 and, for each, k2 from deg − k1 down to 0.
+    let k1 = k[0];
+    let rows_before: usize = (k1 + 1..=deg).map(|j| deg - j + 1).sum();
+    Some(before_degree + rows_before + (deg - k1 - k[1]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn index_round_trip_and_graded_order() {
+        let t = MultiIndexTable::new(9);
+        assert_eq!(t.len(), n_coefficients(9));
+        for i in 0..t.len() {
+            assert_eq!(t.index(t.multi_index(i)), Some(i));
+            if i > 0 {
+                assert!(t.degree(i) >= t.degree(i - 1));
+            }
+        }
+        assert_eq!(t.index([10, 0, 0]), None);
+    }
+
+    #[test]
+    fn sums_and_up_are_consistent() {
+        let t = MultiIndexTable::new(7);
+        for a in 0..t.len() {
+            let ka = t.multi_index(a);
+            for (b, &s) in t.sums(a).iter().enumerate() {
+                let kb = t.multi_index(b);
+                let ks = t.multi_index(s as usize);
+                assert_eq!(ks, [ka[0] + kb[0], ka[1] + kb[1], ka[2] + kb[2]]);
+            }
+            for d in 0..3 {
+                let u = t.up(a)[d];
+                if t.degree(a) < 7 {
+                    let mut k = ka;
+                    k[d] += 1;
+                    assert_eq!(t.multi_index(u as usize), k);
+                } else {
+                    assert_eq!(u, NONE);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn monomials_match_direct_powers() {
+        let t = MultiIndexTable::new(8);
+        let y = [0.3, -1.7, 2.2];
+        let mut m = vec![0.0; t.len()];
+        t.scaled_monomials_into(y, 8, &mut m);
+        let fact = |n: usize| (1..=n).product::<usize>() as f64;
+        for i in 0..t.len() {
+            let k = t.multi_index(i);
+            let direct = (0..3).map(|d| y[d].powi(k[d] as i32) / fact(k[d])).product::<f64>();
+            // A product of at most 8 factors, each rounded once: a few ulps.
+            assert!((m[i] - direct).abs() <= 1e-14 * direct.abs().max(1e-300), "k = {k:?}");
+        }
+    }
+}

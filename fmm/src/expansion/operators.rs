@@ -1,0 +1,145 @@
+//! The five expansion operators P2M, M2M, M2L, L2L, L2P on 4-channel coefficient arrays, in the
+//! scaled conventions of the `expansion` module doc. All of them **add** into their output.
+//!
+//! Truncation: M2L keeps |k| + |m| ≤ p (Dehnen 2002); M2M and L2L are exact re-expansions of the
+//! truncated series (binomial shifts), so they are exact to round-off.
+
+use super::multi_index::{MultiIndexTable, NONE, n_coefficients};
+use super::{Coef, N_CHANNELS};
+
+/// One source particle's strengths, as seen by P2M.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ParticleStrength {
+    /// Vortex strength α (channels 0..3).
+    pub alpha: [f64; 3],
+    /// Scalar source strength s (channel 3).
+    pub source: f64,
+    /// Dipole moment m (channel 3).
+    pub dipole: [f64; 3],
+}
+
+/// Adds one particle at offset d = x_p − c to the multipole `m` about c.
+///
+/// M̃_k += q (−d)^k/k! for the charges q = (α, s), and M̃_(j+e_i) −= m_i (−d)^j/j! for the dipole.
+/// `mono` is scratch of length n_coefficients(p).
+pub fn p2m(table: &MultiIndexTable, d: [f64; 3], q: &ParticleStrength, mono: &mut [f64], m: &mut [Coef]) {
+    let n = table.len();
+    table.scaled_monomials_into([-d[0], -d[1], -d[2]], table.order(), mono);
+    let charge = [q.alpha[0], q.alpha[1], q.alpha[2], q.source];
+    for (mk, &w) in m[..n].iter_mut().zip(mono.iter()) {
+        for c in 0..N_CHANNELS {
+            mk[c] += charge[c] * w;
+        }
+    }
+    if q.dipole != [0.0; 3] {
+        for (j, &w) in mono[..n].iter().enumerate() {
+            let up = table.up(j);
+            for i in 0..3 {
+                if up[i] != NONE {
+                    m[up[i] as usize][3] -= q.dipole[i] * w;
+                }
+            }
+        }
+    }
+}
+
+/// Adds the child multipole `child` (about c_child) to `parent` (about c_parent).
+///
+/// M̃_parent[a + b] += M̃_child[a] · w[b], w[b] = (c_parent − c_child)^b / b!.
+pub fn m2m(table: &MultiIndexTable, shift: [f64; 3], child: &[Coef], mono: &mut [f64], parent: &mut [Coef]) {
+    table.scaled_monomials_into(shift, table.order(), mono);
+    for (a, ca) in child[..table.len()].iter().enumerate() {
+        if ca.iter().all(|v| *v == 0.0) {
+            continue;
+        }
+        for (b, &ab) in table.sums(a).iter().enumerate() {
+            let w = mono[b];
+            let out = &mut parent[ab as usize];
+            for c in 0..N_CHANNELS {
+                out[c] += ca[c] * w;
+            }
+        }
+    }
+}
+
+/// Adds the field of multipole `m` to local `l` given the derivative tensor T = ∂^k G(c_t − c_s).
+///
+/// L̃[a] += Σ_{|b| ≤ p − |a|} T[a + b] · M̃[b].
+#[inline]
+pub fn m2l(table: &MultiIndexTable, t: &[f64], m: &[Coef], l: &mut [Coef]) {
+    for (a, la) in l[..table.len()].iter_mut().enumerate() {
+        let mut acc = [0.0; N_CHANNELS];
+        for (mb, &ab) in m.iter().zip(table.sums(a)) {
+            let tv = t[ab as usize];
+            for c in 0..N_CHANNELS {
+                acc[c] += tv * mb[c];
+            }
+        }
+        for c in 0..N_CHANNELS {
+            la[c] += acc[c];
+        }
+    }
+}
+
+/// Adds the parent local `parent` (about c_parent) re-expanded about c_child to `child`.
+///
+/// L̃_child[a] += Σ_b L̃_parent[a + b] · w[b], w[b] = (c_child − c_parent)^b / b!.
+pub fn l2l(table: &MultiIndexTable, shift: [f64; 3], parent: &[Coef], mono: &mut [f64], child: &mut [Coef]) {
+    table.scaled_monomials_into(shift, table.order(), mono);
+    for (a, ca) in child[..table.len()].iter_mut().enumerate() {
+        let mut acc = [0.0; N_CHANNELS];
+        for (&w, &ab) in mono.iter().zip(table.sums(a)) {
+            let pa = &parent[ab as usize];
+            for c in 0..N_CHANNELS {
+                acc[c] += pa[c] * w;
+            }
+        }
+        for c in 0..N_CHANNELS {
+            ca[c] += acc[c];
+        }
+    }
+}
+
+/// The first and second derivatives of the four channels at a point, from a local expansion.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PointDerivatives {
+    /// ∂_i of each channel: `first[i][c]`.
+    pub first: [Coef; 3],
+    /// ∂_i∂_j of each channel, `second[s][c]` with s over (xx, xy, xz, yy, yz, zz).
+    pub second: [Coef; 6],
+}
+
+/// Evaluates the derivatives (orders 1 and, if `with_second`, 2) of the local `l` at offset y = x − c.
+///
+/// ∂^n Φ(c + y) = Σ_b L̃[n + b] y^b/b!. `mono` is scratch of length n_coefficients(p).
+pub fn l2p(table: &MultiIndexTable, y: [f64; 3], l: &[Coef], with_second: bool, mono: &mut [f64]) -> PointDerivatives {
+    let p = table.order();
+    let mut out = PointDerivatives::default();
+    if p == 0 {
+        return out;
+    }
+    table.scaled_monomials_into(y, p - 1, mono);
+    // Graded order: indices 1, 2, 3 are e_x, e_y, e_z; 4..10 are xx, xy, xz, yy, yz, zz.
+    for (i, first) in out.first.iter_mut().enumerate() {
+        *first = contract(table, 1 + i, l, mono);
+    }
+    if with_second && p >= 2 {
+        for (s, second) in out.second.iter_mut().enumerate() {
+            *second = contract(table, 4 + s, l, mono);
+        }
+    }
+    out
+}
+
+#[inline]
+fn contract(table: &MultiIndexTable, a: usize, l: &[Coef], mono: &[f64]) -> Coef {
+    let sums = table.sums(a);
+    let mut acc = [0.0; N_CHANNELS];
+    for (&w, &ab) in mono[..n_coefficients(table.order() - table.degree(a))].iter().zip(sums) {
+        let la = &l[ab as usize];
+        for c in 0..N_CHANNELS {
+            acc[c] += la[c] * w;
+        }
+    }
+    acc
+}

@@ -1,0 +1,105 @@
+//! The kernel plug-in contract: a radial Green's function G(r) described by its radial derivative
+//! sequence D_n(r) = ((1/r) d/dr)ⁿ G(r) (DESIGN §4.2).
+//!
+//! Everything the engine does with a kernel follows from D_n:
+//! * stream function of vortex particles ψ(x) = Σ_p G(|x − x_p|) α_p, velocity u = ∇ × ψ;
+//! * scalar potential of sources and dipoles Φ(x) = Σ_p s_p G(|x − x_p|) + m_p · ∇_y G(|x − y|)|_{y = x_p},
+//!   velocity u = −∇Φ (a source of strength s has volume flux s for G = 1/(4πr));
+//! * pair interactions, with r = x − x_p (target minus source) and r = |r|:
+//!   - vortex:  u_i = D_1 (r × α)_i,  ∂_j u_i = D_2 r_j (r × α)_i + D_1 ε_ijl α_l;
+//!   - source:  u_i = −s D_1 r_i,  ∂_j u_i = −s (D_2 r_i r_j + D_1 δ_ij);
+//!   - dipole:  u_i = D_2 (m·r) r_i + D_1 m_i,
+//!     ∂_j u_i = D_3 (m·r) r_i r_j + D_2 (m_j r_i + m_i r_j + (m·r) δ_ij);
+//! * Cartesian derivative tensors for the expansions, ∂^k G from D_0..D_|k| (see `expansion`).
+//!
+//! Because d/dx_j D_n(r) = x_j D_{n+1}(r), the derivative tensors and the pair interactions above are
+//! consistent by construction: the FMM converges to the direct sum of the same kernel.
+//!
+//! A kernel written outside this crate implements [`Kernel`] and runs [`conformance::check`] in its
+//! own tests.
+
+pub mod algebraic;
+pub mod conformance;
+pub mod gaussian;
+pub mod singular;
+pub(crate) mod special;
+
+pub use algebraic::{RosenheadMoore, WinckelmansLeonard};
+pub use gaussian::Gaussian;
+pub use singular::Singular;
+
+use crate::error::FmmError;
+
+/// The radial derivatives D_1, D_2, D_3 at one separation, as used by a pair interaction.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PairFactors {
+    /// D_1(r) = G'(r)/r.
+    pub d1: f64,
+    /// D_2(r) = ((1/r) d/dr)² G.
+    pub d2: f64,
+    /// D_3(r) = ((1/r) d/dr)³ G.
+    pub d3: f64,
+}
+
+/// A radial Green's function: the contract between a kernel and the FMM engine.
+///
+/// # Contract
+/// * [`radial_derivatives`](Kernel::radial_derivatives) fills `out[n] = D_n(r)` for
+///   `n = 0..out.len()` (up to `MAX_ORDER + 3` is requested), accurately for every r > 0 that the
+///   caller's geometry can produce, with no overflow or cancellation; it is called only for
+///   well-separated cell centres (r > 0).
+/// * [`pair_factors`](Kernel::pair_factors) gives D_1..D_3 exactly (to a few ulps) for every r² ≥ 0,
+///   and is **always finite**: a regular kernel returns its finite limit at r = 0 (zero velocity,
+///   finite gradient for a self-interaction); a singular kernel returns zeros at r = 0, which drops
+///   coincident pairs. It is the P2P hot path: make it `#[inline]` and free of branches (use
+///   selects) so that the pair loop vectorises.
+/// * Both describe the same G; [`conformance::check`] verifies it.
+pub trait Kernel: Send + Sync {
+    /// A short lower-case name, e.g. `"gaussian"`.
+    fn name(&self) -> &'static str;
+
+    /// Checks the kernel's own parameters (e.g. σ > 0 and finite).
+    fn validate(&self) -> Result<(), FmmError>;
+
+    /// Writes D_n(r) into `out[n]` for n = 0..out.len(), with `r2` = r².
+    fn radial_derivatives(&self, r2: f64, out: &mut [f64]);
+
+    /// D_1, D_2, D_3 at `r2` = r² for the pair interaction (finite for every r2 ≥ 0).
+    fn pair_factors(&self, r2: f64) -> PairFactors;
+}
+
+impl<K: Kernel + ?Sized> Kernel for &K {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+    fn validate(&self) -> Result<(), FmmError> {
+        (**self).validate()
+    }
+    fn radial_derivatives(&self, r2: f64, out: &mut [f64]) {
+        (**self).radial_derivatives(r2, out)
+    }
+    #[inline(always)]
+    fn pair_factors(&self, r2: f64) -> PairFactors {
+        (**self).pair_factors(r2)
+    }
+}
+
+/// Which fields an evaluation computes. Only what is asked is computed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Output {
+    /// Velocity only (no gradient work at all).
+    #[default]
+    Velocity,
+    /// Velocity and velocity gradient ∂u_i/∂x_j.
+    VelocityGradient,
+}
+
+impl Output {
+    /// Whether the gradient is requested.
+    pub fn has_gradient(self) -> bool {
+        matches!(self, Output::VelocityGradient)
+    }
+}
+
+/// 1/(4π).
+pub const INV_4PI: f64 = 0.079_577_471_545_947_67;

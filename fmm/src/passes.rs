@@ -1,0 +1,147 @@
+//! The upward pass (P2M at leaves, M2M towards the root) over the source tree and the downward pass
+//! (L2L towards the leaves, L2P at the targets) over one target subtree.
+//!
+//! L2P turns the derivatives of the four channels into the field: with ψ the vortex stream function
+//! and Φ the scalar potential, u = ∇ × ψ − ∇Φ and ∂_j u_i = ε_ilm ∂_j∂_l ψ_m − ∂_i∂_j Φ.
+
+use crate::direct::{PointField, SourceSoa};
+use crate::expansion::operators::{ParticleStrength, PointDerivatives, l2l, l2p, m2m, p2m};
+use crate::expansion::{Coef, MultiIndexTable};
+use crate::tree::Octree;
+
+/// Computes the multipoles of every cell of the subtree rooted at `root` into `m` (which starts at
+/// that cell: `m[(id − root)·n ..]`). Children have larger ids than parents, so a descending sweep
+/// sees children first.
+pub(crate) fn upward_subtree(tree: &Octree, soa: &SourceSoa, table: &MultiIndexTable, root: u32, m: &mut [Coef]) {
+    let n = table.len();
+    let end = tree.cells[root as usize].subtree_end;
+    let mut mono = vec![0.0; n];
+    for id in (root..end).rev() {
+        let local = (id - root) as usize;
+        let (head, tail) = m.split_at_mut((local + 1) * n);
+        let target = &mut head[local * n..];
+        target.fill([0.0; 4]);
+        let cell = &tree.cells[id as usize];
+        if cell.is_leaf() {
+            for j in cell.points() {
+                let d = [
+                    soa.pos[0][j] - cell.center[0],
+                    soa.pos[1][j] - cell.center[1],
+                    soa.pos[2][j] - cell.center[2],
+                ];
+                p2m(table, d, &strength(soa, j), &mut mono, target);
+            }
+        } else {
+            for &child in cell.child_ids() {
+                let c = &tree.cells[child as usize];
+                let shift = std::array::from_fn(|d| cell.center[d] - c.center[d]);
+                let off = (child - id - 1) as usize * n;
+                m2m(table, shift, &tail[off..off + n], &mut mono, target);
+            }
+        }
+    }
+}
+
+/// Computes the multipole of a cell above the task subtrees from its children's (already complete).
+pub(crate) fn upward_top_cell(tree: &Octree, table: &MultiIndexTable, id: u32, m: &mut [Coef]) {
+    let n = table.len();
+    let mut mono = vec![0.0; n];
+    let (head, tail) = m.split_at_mut((id as usize + 1) * n);
+    let target = &mut head[id as usize * n..];
+    target.fill([0.0; 4]);
+    let cell = &tree.cells[id as usize];
+    for &child in cell.child_ids() {
+        let c = &tree.cells[child as usize];
+        let shift = std::array::from_fn(|d| cell.center[d] - c.center[d]);
+        let off = (child - id - 1) as usize * n;
+        m2m(table, shift, &tail[off..off + n], &mut mono, target);
+    }
+}
+
+fn strength(soa: &SourceSoa, j: usize) -> ParticleStrength {
+    let get3 = |v: &[Vec<f64>; 3]| {
+        if v[0].is_empty() {
+            [0.0; 3]
+        } else {
+            [v[0][j], v[1][j], v[2][j]]
+        }
+    };
+    ParticleStrength {
+        alpha: get3(&soa.alpha),
+        source: soa.source.get(j).copied().unwrap_or(0.0),
+        dipole: get3(&soa.dipole),
+    }
+}
+
+/// Target-side context of one downward pass.
+pub(crate) struct Downward<'a> {
+    pub tree: &'a Octree,
+    pub table: &'a MultiIndexTable,
+    pub gradient: bool,
+}
+
+impl Downward<'_> {
+    /// Pushes locals from parents to children (L2L) and evaluates them at the leaves' targets (L2P),
+    /// over the subtree rooted at `root`; `locals`, `has_local` start at `root`, `acc` at `first_target`.
+    pub fn run(
+        &self,
+        root: u32,
+        locals: &mut [Coef],
+        has_local: &mut [bool],
+        acc: &mut [PointField],
+        first_target: usize,
+    ) {
+        let n = self.table.len();
+        let end = self.tree.cells[root as usize].subtree_end;
+        let mut mono = vec![0.0; n];
+        let mut parent = vec![[0.0; 4]; n];
+        for id in root..end {
+            let local = (id - root) as usize;
+            if !has_local[local] {
+                continue;
+            }
+            let cell = &self.tree.cells[id as usize];
+            parent.copy_from_slice(&locals[local * n..(local + 1) * n]);
+            if cell.is_leaf() {
+                for i in cell.points() {
+                    let x = &self.tree.sorted;
+                    let y = [
+                        x[0][i] - cell.center[0],
+                        x[1][i] - cell.center[1],
+                        x[2][i] - cell.center[2],
+                    ];
+                    let der = l2p(self.table, y, &parent, self.gradient, &mut mono);
+                    add_field(&der, self.gradient, &mut acc[i - first_target]);
+                }
+            } else {
+                for &child in cell.child_ids() {
+                    let c = &self.tree.cells[child as usize];
+                    let shift = std::array::from_fn(|d| c.center[d] - cell.center[d]);
+                    let lc = (child - root) as usize;
+                    l2l(self.table, shift, &parent, &mut mono, &mut locals[lc * n..(lc + 1) * n]);
+                    has_local[lc] = true;
+                }
+            }
+        }
+    }
+}
+
+/// Index of ∂_i∂_j in the symmetric storage (xx, xy, xz, yy, yz, zz).
+const SYM: [[usize; 3]; 3] = [[0, 1, 2], [1, 3, 4], [2, 4, 5]];
+
+/// Adds u = ∇×ψ − ∇Φ (and ∂_j u_i) from channel derivatives to `out`.
+fn add_field(der: &PointDerivatives, gradient: bool, out: &mut PointField) {
+    const PHI: usize = 3;
+    let f = &der.first;
+    out.u[0] += f[1][2] - f[2][1] - f[0][PHI];
+    out.u[1] += f[2][0] - f[0][2] - f[1][PHI];
+    out.u[2] += f[0][1] - f[1][0] - f[2][PHI];
+    if gradient {
+        let h = |j: usize, l: usize, c: usize| der.second[SYM[j][l]][c];
+        for j in 0..3 {
+            out.g[j] += h(j, 1, 2) - h(j, 2, 1) - h(j, 0, PHI);
+            out.g[3 + j] += h(j, 2, 0) - h(j, 0, 2) - h(j, 1, PHI);
+            out.g[6 + j] += h(j, 0, 1) - h(j, 1, 0) - h(j, 2, PHI);
+        }
+    }
+}

@@ -1,0 +1,170 @@
+//! Inputs and outputs of an evaluation: source particles with their optional strength kinds,
+//! the target set, and the computed field. Validation of every input happens here, once, in O(N).
+
+use crate::error::{FmmError, Quantity};
+use crate::geom::{Mat3, Vec3};
+
+/// Source particles: positions and any of vortex strengths α, scalar source strengths s and dipole
+/// moments m (all one per position). At least one kind should be given; none gives a zero field.
+///
+/// # Example
+/// ```
+/// use vortex_fmm::{Sources, Vec3};
+/// let x = [Vec3::new(0.0, 0.0, 0.0), Vec3::new(1.0, 0.0, 0.0)];
+/// let alpha = [Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, -1.0)];
+/// let sources = Sources::new(&x).with_vortex(&alpha);
+/// assert_eq!(sources.len(), 2);
+/// ```
+#[derive(Clone, Copy, Debug)]
+pub struct Sources<'a> {
+    /// Particle positions.
+    pub positions: &'a [Vec3],
+    /// Vortex strengths α_p = ∫ω dV (pseudovectors).
+    pub vortex: Option<&'a [Vec3]>,
+    /// Scalar source strengths (volume flux).
+    pub source: Option<&'a [f64]>,
+    /// Dipole moments.
+    pub dipole: Option<&'a [Vec3]>,
+}
+
+impl<'a> Sources<'a> {
+    /// Sources at `positions` with no strengths yet.
+    pub fn new(positions: &'a [Vec3]) -> Self {
+        Self {
+            positions,
+            vortex: None,
+            source: None,
+            dipole: None,
+        }
+    }
+
+    /// Adds vortex strengths.
+    pub fn with_vortex(mut self, alpha: &'a [Vec3]) -> Self {
+        self.vortex = Some(alpha);
+        self
+    }
+
+    /// Adds scalar source strengths.
+    pub fn with_source(mut self, s: &'a [f64]) -> Self {
+        self.source = Some(s);
+        self
+    }
+
+    /// Adds dipole moments.
+    pub fn with_dipole(mut self, m: &'a [Vec3]) -> Self {
+        self.dipole = Some(m);
+        self
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// Whether there are no particles.
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// Checks lengths and finiteness; the first problem found is returned.
+    pub fn validate(&self) -> Result<(), FmmError> {
+        let n = self.positions.len();
+        check_vectors(self.positions, Quantity::SourcePosition)?;
+        if let Some(a) = self.vortex {
+            check_len(a.len(), n, Quantity::VortexStrength)?;
+            check_vectors(a, Quantity::VortexStrength)?;
+        }
+        if let Some(s) = self.source {
+            check_len(s.len(), n, Quantity::SourceStrength)?;
+            if let Some(index) = s.iter().position(|v| !v.is_finite()) {
+                return Err(FmmError::NonFinite {
+                    what: Quantity::SourceStrength,
+                    index,
+                });
+            }
+        }
+        if let Some(m) = self.dipole {
+            check_len(m.len(), n, Quantity::DipoleMoment)?;
+            check_vectors(m, Quantity::DipoleMoment)?;
+        }
+        Ok(())
+    }
+}
+
+fn check_len(got: usize, expected: usize, what: Quantity) -> Result<(), FmmError> {
+    if got != expected {
+        return Err(FmmError::LengthMismatch { what, expected, got });
+    }
+    Ok(())
+}
+
+pub(crate) fn check_vectors(v: &[Vec3], what: Quantity) -> Result<(), FmmError> {
+    match v
+        .iter()
+        .position(|p| !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()))
+    {
+        Some(index) => Err(FmmError::NonFinite { what, index }),
+        None => Ok(()),
+    }
+}
+
+/// Where the field is evaluated.
+#[derive(Clone, Copy, Debug)]
+pub enum Targets<'a> {
+    /// At the source positions themselves (self-interaction: zero velocity, finite gradient for a
+    /// mollified kernel; excluded for the singular kernel).
+    Sources,
+    /// At these points.
+    Points(&'a [Vec3]),
+}
+
+impl Targets<'_> {
+    /// Number of targets given `n_sources`.
+    pub fn len(&self, n_sources: usize) -> usize {
+        match self {
+            Targets::Sources => n_sources,
+            Targets::Points(p) => p.len(),
+        }
+    }
+
+    /// Checks finiteness of explicit target points.
+    pub fn validate(&self) -> Result<(), FmmError> {
+        match self {
+            Targets::Sources => Ok(()),
+            Targets::Points(p) => check_vectors(p, Quantity::TargetPosition),
+        }
+    }
+}
+
+/// The computed field at the targets, in the caller's order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Field {
+    /// Velocity at each target.
+    pub velocity: Vec<Vec3>,
+    /// Velocity gradient `G[(i, j)] = ∂u_i/∂x_j` at each target; empty when only the velocity was asked.
+    pub gradient: Vec<Mat3>,
+}
+
+impl Field {
+    /// A zero field for `n` targets, with or without gradients.
+    pub fn zeros(n: usize, with_gradient: bool) -> Self {
+        Self {
+            velocity: vec![Vec3::zeros(); n],
+            gradient: if with_gradient {
+                vec![Mat3::zeros(); n]
+            } else {
+                Vec::new()
+            },
+        }
+    }
+
+    /// Resizes to `n` targets and sets everything to zero (keeps the allocation).
+    pub fn reset(&mut self, n: usize, with_gradient: bool) {
+        self.velocity.clear();
+        self.velocity.resize(n, Vec3::zeros());
+        self.gradient.clear();
+        if with_gradient {
+            self.gradient.resize(n, Mat3::zeros());
+        }
+    }
+}

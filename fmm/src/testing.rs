@@ -1,0 +1,203 @@
+//! Seeded particle clouds and error norms for tests, benchmarks and downstream accuracy studies.
+//!
+//! Distributions (all with N points, mean spacing h = (V/N)^(1/3) reported by [`Cloud::h`]):
+//! * `Uniform`: the unit cube;
+//! * `Helix`: a thin helical tube (a tip vortex): radius 0.5, pitch 0.5, 4 turns, tube radius 0.02,
+//!   strengths along the tangent;
+//! * `Sheet`: a thin curved surface (a wake sheet): z = 0.2 sin(2πx)·cos(πy) over the unit square,
+//!   thickness 0.01, strengths tangent to the sheet;
+//! * `Plummer`: a Plummer sphere of scale radius 0.1, truncated at 10 scale radii (strong clustering).
+//!
+//! The generator is a SplitMix64 stream so results are reproducible without extra dependencies.
+
+use crate::geom::{Mat3, Vec3};
+
+/// A reproducible pseudo-random stream (SplitMix64).
+#[derive(Clone, Debug)]
+pub struct SplitMix64(u64);
+
+impl SplitMix64 {
+    /// A stream with this seed.
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Uniform in [lo, hi).
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.uniform()
+    }
+
+    /// A point uniform in the unit ball.
+    pub fn in_ball(&mut self) -> Vec3 {
+        loop {
+            let v = Vec3::new(self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0));
+            if v.norm_squared() <= 1.0 {
+                return v;
+            }
+        }
+    }
+}
+
+/// A named particle distribution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Distribution {
+    /// Unit cube.
+    Uniform,
+    /// Thin helical tube.
+    Helix,
+    /// Thin curved sheet.
+    Sheet,
+    /// Plummer cluster.
+    Plummer,
+}
+
+impl std::str::FromStr for Distribution {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "uniform" => Ok(Self::Uniform),
+            "helix" => Ok(Self::Helix),
+            "sheet" => Ok(Self::Sheet),
+            "plummer" => Ok(Self::Plummer),
+            _ => Err(format!(
+                "unknown distribution '{s}': expected uniform, helix, sheet or plummer"
+            )),
+        }
+    }
+}
+
+impl Distribution {
+    /// The lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Uniform => "uniform",
+            Self::Helix => "helix",
+            Self::Sheet => "sheet",
+            Self::Plummer => "plummer",
+        }
+    }
+}
+
+/// Particles with vortex strengths and the distribution's mean spacing.
+#[derive(Clone, Debug)]
+pub struct Cloud {
+    /// Positions.
+    pub positions: Vec<Vec3>,
+    /// Vortex strengths (magnitude ~ h³ so fields are O(1)-ish).
+    pub alpha: Vec<Vec3>,
+    /// Volume occupied by the distribution.
+    pub volume: f64,
+}
+
+impl Cloud {
+    /// Mean spacing h = (V/N)^(1/3).
+    pub fn h(&self) -> f64 {
+        (self.volume / self.positions.len().max(1) as f64).cbrt()
+    }
+}
+
+const HELIX_RADIUS: f64 = 0.5;
+const HELIX_PITCH: f64 = 0.5;
+const HELIX_TURNS: f64 = 4.0;
+const HELIX_TUBE: f64 = 0.02;
+const SHEET_AMPLITUDE: f64 = 0.2;
+const SHEET_THICKNESS: f64 = 0.01;
+const PLUMMER_SCALE: f64 = 0.1;
+
+/// Generates `n` particles of `dist` from `seed`.
+pub fn cloud(dist: Distribution, n: usize, seed: u64) -> Cloud {
+    let mut rng = SplitMix64::new(seed);
+    let mut positions = Vec::with_capacity(n);
+    let mut alpha = Vec::with_capacity(n);
+    let volume = match dist {
+        Distribution::Uniform => 1.0,
+        Distribution::Helix => {
+            let length = HELIX_TURNS * (std::f64::consts::TAU * HELIX_RADIUS).hypot(HELIX_PITCH);
+            std::f64::consts::PI * HELIX_TUBE * HELIX_TUBE * length
+        }
+        Distribution::Sheet => SHEET_THICKNESS,
+        Distribution::Plummer => 4.0 / 3.0 * std::f64::consts::PI * PLUMMER_SCALE.powi(3),
+    };
+    let scale = volume / n.max(1) as f64;
+    for _ in 0..n {
+        let (x, t) = match dist {
+            Distribution::Uniform => {
+                let x = Vec3::new(rng.uniform(), rng.uniform(), rng.uniform());
+                (x, rng.in_ball())
+            }
+            Distribution::Helix => helix_point(&mut rng),
+            Distribution::Sheet => sheet_point(&mut rng),
+            Distribution::Plummer => plummer_point(&mut rng),
+        };
+        positions.push(x);
+        alpha.push(t * scale);
+    }
+    Cloud {
+        positions,
+        alpha,
+        volume,
+    }
+}
+
+fn helix_point(rng: &mut SplitMix64) -> (Vec3, Vec3) {
+    let phi = rng.range(0.0, std::f64::consts::TAU * HELIX_TURNS);
+    let k = HELIX_PITCH / std::f64::consts::TAU;
+    let c = Vec3::new(HELIX_RADIUS * phi.cos(), HELIX_RADIUS * phi.sin(), k * phi);
+    let tangent = Vec3::new(-HELIX_RADIUS * phi.sin(), HELIX_RADIUS * phi.cos(), k).normalize();
+    let offset = rng.in_ball() * HELIX_TUBE;
+    let offset = offset - tangent * tangent.dot(&offset);
+    (c + offset, tangent * (1.0 + 0.1 * rng.range(-1.0, 1.0)))
+}
+
+fn sheet_point(rng: &mut SplitMix64) -> (Vec3, Vec3) {
+    let (x, y) = (rng.uniform(), rng.uniform());
+    let tau = std::f64::consts::TAU;
+    let pi = std::f64::consts::PI;
+    let z = SHEET_AMPLITUDE * (tau * x).sin() * (pi * y).cos();
+    let dzdx = SHEET_AMPLITUDE * tau * (tau * x).cos() * (pi * y).cos();
+    let dzdy = -SHEET_AMPLITUDE * pi * (tau * x).sin() * (pi * y).sin();
+    let normal = Vec3::new(-dzdx, -dzdy, 1.0).normalize();
+    let along_y = Vec3::new(0.0, 1.0, dzdy).normalize();
+    let p = Vec3::new(x, y, z) + normal * (SHEET_THICKNESS * rng.range(-0.5, 0.5));
+    (p, along_y * (1.0 + 0.2 * rng.range(-1.0, 1.0)))
+}
+
+fn plummer_point(rng: &mut SplitMix64) -> (Vec3, Vec3) {
+    loop {
+        // Inverse of the cumulative mass m(r) = r³/(r² + a²)^(3/2).
+        let m: f64 = rng.range(1e-6, 1.0);
+        let r = PLUMMER_SCALE / (m.powf(-2.0 / 3.0) - 1.0).sqrt();
+        if r <= 10.0 * PLUMMER_SCALE {
+            let dir = rng.in_ball().normalize();
+            return (dir * r, rng.in_ball());
+        }
+    }
+}
+
+/// Relative L2 error ‖a − b‖₂ / ‖b‖₂ of vector fields (b is the reference).
+pub fn rel_l2_vec(a: &[Vec3], b: &[Vec3]) -> f64 {
+    let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).norm_squared()).sum();
+    let den: f64 = b.iter().map(|y| y.norm_squared()).sum();
+    if den == 0.0 { num.sqrt() } else { (num / den).sqrt() }
+}
+
+/// Relative L2 (Frobenius) error of matrix fields (b is the reference).
+pub fn rel_l2_mat(a: &[Mat3], b: &[Mat3]) -> f64 {
+    let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).norm_squared()).sum();
+    let den: f64 = b.iter().map(|y| y.norm_squared()).sum();
+    if den == 0.0 { num.sqrt() } else { (num / den).sqrt() }
+}

@@ -1,0 +1,110 @@
+//! Dual-tree traversal (Dehnen 2002) of one target subtree against the source tree, with the
+//! interactions done as they are found: M2L when the cells are well separated, P2P between leaves,
+//! otherwise the larger cell is split.
+//!
+//! Multipole acceptance criterion (MAC): cells A (targets) and B (sources) interact by M2L when
+//!   r_A + r_B < θ |c_A − c_B|,
+//! with r the cell radius about its expansion centre c. Because a mollified kernel is entire, its
+//! Taylor series converge at any separation and the MAC is purely geometric (DESIGN §4.2).
+//!
+//! A task owns one target subtree: its locals and its targets' accumulators. Tasks never write
+//! outside what they own, so no locks are needed and results do not depend on the thread count.
+
+use crate::direct::{PairMode, PointField, SourceSoa, p2p};
+use crate::expansion::derivatives::{TensorScratch, derivative_tensor_into};
+use crate::expansion::operators::m2l;
+use crate::expansion::{Coef, MultiIndexTable};
+use crate::kernel::Kernel;
+use crate::tree::Octree;
+
+/// Read-only inputs shared by every task.
+pub(crate) struct Scene<'a, K: Kernel> {
+    pub kernel: &'a K,
+    pub table: &'a MultiIndexTable,
+    pub sources: &'a Octree,
+    pub targets: &'a Octree,
+    pub soa: &'a SourceSoa,
+    pub multipoles: &'a [Coef],
+    pub theta: f64,
+    pub mode: PairMode,
+}
+
+/// Interaction counts of one task.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Counts {
+    pub m2l: u64,
+    pub p2p_pairs: u64,
+}
+
+/// What a task writes: its subtree's locals and its targets' fields, and scratch.
+pub(crate) struct TaskOutput<'a> {
+    /// Id of the subtree root; `locals` starts at this cell.
+    pub root: u32,
+    /// First target (sorted order) of the subtree; `acc` starts here.
+    pub first_target: usize,
+    pub locals: &'a mut [Coef],
+    pub has_local: Vec<bool>,
+    pub acc: &'a mut [PointField],
+    pub tensor: Vec<f64>,
+    pub scratch: TensorScratch,
+    pub counts: Counts,
+}
+
+impl<K: Kernel> Scene<'_, K> {
+    /// Adds every interaction of target cell `a` with source cell `b` (and their subtrees) to `out`.
+    pub fn interact(&self, a: u32, b: u32, out: &mut TaskOutput<'_>) {
+        let (ca, cb) = (&self.targets.cells[a as usize], &self.sources.cells[b as usize]);
+        let d = [
+            ca.center[0] - cb.center[0],
+            ca.center[1] - cb.center[1],
+            ca.center[2] - cb.center[2],
+        ];
+        let dist2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        let reach = ca.radius + cb.radius;
+        if reach * reach < self.theta * self.theta * dist2 {
+            self.m2l_cell(a, b, d, out);
+        } else if ca.is_leaf() && cb.is_leaf() {
+            self.p2p_cells(a, b, out);
+        } else if cb.is_leaf() || (!ca.is_leaf() && ca.radius >= cb.radius) {
+            for &child in ca.child_ids() {
+                self.interact(child, b, out);
+            }
+        } else {
+            for &child in cb.child_ids() {
+                self.interact(a, child, out);
+            }
+        }
+    }
+
+    fn m2l_cell(&self, a: u32, b: u32, d: [f64; 3], out: &mut TaskOutput<'_>) {
+        let n = self.table.len();
+        derivative_tensor_into(self.kernel, self.table, d, &mut out.scratch, &mut out.tensor);
+        let la = (a - out.root) as usize;
+        let lb = b as usize;
+        m2l(
+            self.table,
+            &out.tensor,
+            &self.multipoles[lb * n..(lb + 1) * n],
+            &mut out.locals[la * n..(la + 1) * n],
+        );
+        out.has_local[la] = true;
+        out.counts.m2l += 1;
+    }
+
+    fn p2p_cells(&self, a: u32, b: u32, out: &mut TaskOutput<'_>) {
+        let (ca, cb) = (&self.targets.cells[a as usize], &self.sources.cells[b as usize]);
+        let x = &self.targets.sorted;
+        for i in ca.points() {
+            let target = [x[0][i], x[1][i], x[2][i]];
+            p2p(
+                self.kernel,
+                self.mode,
+                self.soa,
+                cb.points(),
+                target,
+                &mut out.acc[i - out.first_target],
+            );
+        }
+        out.counts.p2p_pairs += (ca.len() * cb.len()) as u64;
+    }
+}

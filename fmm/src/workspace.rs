@@ -1,0 +1,50 @@
+//! Buffers reused across evaluations: trees, sorted sources, expansion coefficients and per-target
+//! accumulators. A time-stepping code calls the FMM thousands of times; keeping these avoids
+//! reallocating every step.
+
+use crate::direct::{PointField, SourceSoa};
+use crate::expansion::{Coef, MultiIndexTable};
+use crate::tree::Octree;
+use std::sync::Arc;
+
+/// Everything an [`Fmm`](crate::Fmm) keeps between calls.
+#[derive(Clone, Debug, Default)]
+pub struct Workspace {
+    /// Tree over the sources.
+    pub(crate) source_tree: Octree,
+    /// Tree over explicit target points (unused when targets are the sources).
+    pub(crate) target_tree: Octree,
+    /// Sources in tree order.
+    pub(crate) soa: SourceSoa,
+    /// Multipoles, `n_coefficients(p)` per source cell.
+    pub(crate) multipoles: Vec<Coef>,
+    /// Locals, `n_coefficients(p)` per target cell.
+    pub(crate) locals: Vec<Coef>,
+    /// Field accumulated at the targets, in target-tree order.
+    pub(crate) acc: Vec<PointField>,
+    /// Multi-index tables for the current order.
+    pub(crate) table: Option<Arc<MultiIndexTable>>,
+}
+
+impl Workspace {
+    /// The multi-index table for order `p`, rebuilt only when the order changes.
+    pub(crate) fn table_for(&mut self, p: usize) -> Arc<MultiIndexTable> {
+        match &self.table {
+            Some(t) if t.order() == p => Arc::clone(t),
+            _ => {
+                let t = Arc::new(MultiIndexTable::new(p));
+                self.table = Some(Arc::clone(&t));
+                t
+            }
+        }
+    }
+
+    /// Bytes held by the large buffers (a lower bound of the memory footprint).
+    pub fn bytes(&self) -> usize {
+        let coef = std::mem::size_of::<Coef>();
+        (self.multipoles.capacity() + self.locals.capacity()) * coef
+            + self.acc.capacity() * std::mem::size_of::<PointField>()
+            + (self.source_tree.cells.capacity() + self.target_tree.cells.capacity())
+                * std::mem::size_of::<crate::tree::Cell>()
+    }
+}
