@@ -8,7 +8,7 @@
 //!   ∂^k G(x) = Σ_{j : 2j ≤ k} k! / ((k−2j)! j! 2^|j|) x^(k−2j) D_{|k|−|j|}(|x|),
 //! which the tests check, together with finite differences.
 
-use super::multi_index::{MultiIndexTable, NONE, n_coefficients};
+use super::multi_index::{MultiIndexTable, n_coefficients};
 use crate::kernel::Kernel;
 
 /// Scratch space for [`derivative_tensor_into`]: two levels of coefficients, plus D_n.
@@ -39,15 +39,10 @@ pub fn derivative_tensor_into<K: Kernel>(
     for level in (0..p).rev() {
         let len = n_coefficients(p - level);
         let dest: &mut [f64] = if level == 0 { out } else { &mut scratch.lower };
-        let next = &scratch.upper;
+        let next = &scratch.upper[..n];
         dest[0] = scratch.radial[level];
-        for i in 1..len {
-            let (d, j1, j2, kd) = table.down(i);
-            let mut v = r[d] * next[j1];
-            if j2 != NONE {
-                v += (kd - 1) as f64 * next[j2 as usize];
-            }
-            dest[i] = v;
+        for (v, s) in dest[1..len].iter_mut().zip(&table.steps()[1..len]) {
+            *v = r[s.dir as usize] * next[s.j1 as usize] + s.km1 * next[s.j2 as usize];
         }
         if level > 0 {
             std::mem::swap(&mut scratch.upper, &mut scratch.lower);

@@ -4,6 +4,25 @@
 /// Marker for "no such index".
 pub const NONE: u32 = u32::MAX;
 
+/// One step of the recurrences over k (|k| ≥ 1), with i = `dir`:
+/// value[k] = f(value[k − e_i]) + (k_i − 1)·g(value[k − 2e_i]). A missing k − 2e_i points at entry 0
+/// with a zero coefficient, so the inner loops need no branch.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Step {
+    /// Direction i.
+    pub dir: u32,
+    /// idx(k − e_i).
+    pub j1: u32,
+    /// idx(k − 2e_i), or 0 when k_i < 2.
+    pub j2: u32,
+    /// k_i.
+    pub kd: f64,
+    /// k_i − 1, or 0 when k_i < 2.
+    pub km1: f64,
+    /// 1 / k_i.
+    pub inv_kd: f64,
+}
+
 /// Number of multi-indices with |k| ≤ p: (p+1)(p+2)(p+3)/6.
 pub const fn n_coefficients(p: usize) -> usize {
     (p + 1) * (p + 2) * (p + 3) / 6
@@ -21,6 +40,8 @@ pub struct MultiIndexTable {
     down1: Vec<u32>,
     /// idx(k − 2 e_dir) or NONE.
     down2: Vec<u32>,
+    /// The recurrence of `down`, packed for the derivative-tensor and monomial inner loops.
+    steps: Vec<Step>,
     /// idx(k + e_d) for d = 0..3, or NONE when |k| = p.
     up: Vec<[u32; 3]>,
     /// Flattened idx(a + b): for each a, the b's with |b| ≤ p − |a| (a prefix), starting at `sum_offset[a]`.
@@ -63,6 +84,25 @@ impl MultiIndexTable {
                 up[i][d] = lookup(kp);
             }
         }
+        let steps = (0..n)
+            .map(|i| {
+                let d = dir[i] as usize;
+                let kd = indices[i][d] as f64;
+                let (j2, c2) = if down2[i] == NONE {
+                    (0, 0.0)
+                } else {
+                    (down2[i], kd - 1.0)
+                };
+                Step {
+                    dir: d as u32,
+                    j1: down1[i].min(n as u32 - 1),
+                    j2,
+                    kd,
+                    km1: c2,
+                    inv_kd: if kd > 0.0 { 1.0 / kd } else { 0.0 },
+                }
+            })
+            .collect();
         let mut sum_idx = Vec::new();
         let mut sum_offset = Vec::with_capacity(n);
         for a in &indices {
@@ -82,6 +122,7 @@ impl MultiIndexTable {
             dir,
             down1,
             down2,
+            steps,
             up,
             sum_idx,
             sum_offset,
@@ -141,15 +182,20 @@ impl MultiIndexTable {
         (d, self.down1[i] as usize, self.down2[i], self.indices[i][d] as usize)
     }
 
+    /// The packed recurrence steps, one per coefficient (entry 0 unused).
+    #[inline]
+    pub fn steps(&self) -> &[Step] {
+        &self.steps
+    }
+
     /// Writes y^k / k! for every |k| ≤ `degree` into `out` (a prefix of the table's order).
     ///
     /// Recurrence: y^k/k! = (y_i / k_i) · y^(k−e_i)/(k−e_i)!.
     pub fn scaled_monomials_into(&self, y: [f64; 3], degree: usize, out: &mut [f64]) {
         let n = n_coefficients(degree);
         out[0] = 1.0;
-        for i in 1..n {
-            let (d, j, _, kd) = self.down(i);
-            out[i] = out[j] * y[d] / kd as f64;
+        for (i, s) in self.steps[..n].iter().enumerate().skip(1) {
+            out[i] = out[s.j1 as usize] * y[s.dir as usize] * s.inv_kd;
         }
     }
 }

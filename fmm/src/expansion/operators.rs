@@ -68,13 +68,7 @@ pub fn m2m(table: &MultiIndexTable, shift: [f64; 3], child: &[Coef], mono: &mut 
 #[inline]
 pub fn m2l(table: &MultiIndexTable, t: &[f64], m: &[Coef], l: &mut [Coef]) {
     for (a, la) in l[..table.len()].iter_mut().enumerate() {
-        let mut acc = [0.0; N_CHANNELS];
-        for (mb, &ab) in m.iter().zip(table.sums(a)) {
-            let tv = t[ab as usize];
-            for c in 0..N_CHANNELS {
-                acc[c] += tv * mb[c];
-            }
-        }
+        let acc = dot_gather(t, table.sums(a), m);
         for c in 0..N_CHANNELS {
             la[c] += acc[c];
         }
@@ -87,13 +81,7 @@ pub fn m2l(table: &MultiIndexTable, t: &[f64], m: &[Coef], l: &mut [Coef]) {
 pub fn l2l(table: &MultiIndexTable, shift: [f64; 3], parent: &[Coef], mono: &mut [f64], child: &mut [Coef]) {
     table.scaled_monomials_into(shift, table.order(), mono);
     for (a, ca) in child[..table.len()].iter_mut().enumerate() {
-        let mut acc = [0.0; N_CHANNELS];
-        for (&w, &ab) in mono.iter().zip(table.sums(a)) {
-            let pa = &parent[ab as usize];
-            for c in 0..N_CHANNELS {
-                acc[c] += pa[c] * w;
-            }
-        }
+        let acc = gather_dot(parent, table.sums(a), mono);
         for c in 0..N_CHANNELS {
             ca[c] += acc[c];
         }
@@ -133,13 +121,68 @@ pub fn l2p(table: &MultiIndexTable, y: [f64; 3], l: &[Coef], with_second: bool, 
 
 #[inline]
 fn contract(table: &MultiIndexTable, a: usize, l: &[Coef], mono: &[f64]) -> Coef {
-    let sums = table.sums(a);
-    let mut acc = [0.0; N_CHANNELS];
-    for (&w, &ab) in mono[..n_coefficients(table.order() - table.degree(a))].iter().zip(sums) {
-        let la = &l[ab as usize];
-        for c in 0..N_CHANNELS {
-            acc[c] += la[c] * w;
+    gather_dot(
+        l,
+        table.sums(a),
+        &mono[..n_coefficients(table.order() - table.degree(a))],
+    )
+}
+
+/// Independent partial sums per inner loop: breaks the floating-point add latency chain so the
+/// 4-channel multiply-adds pipeline (the order of summation is fixed, so results are reproducible).
+const PARTIAL_SUMS: usize = 4;
+
+/// Σ_b t[idx[b]] · m[b] over the channels (scalar gathered, coefficient contiguous).
+#[inline]
+fn dot_gather(t: &[f64], idx: &[u32], m: &[Coef]) -> Coef {
+    let mut acc = [[0.0; N_CHANNELS]; PARTIAL_SUMS];
+    let n = idx.len().min(m.len());
+    let (idx, m) = (&idx[..n], &m[..n]);
+    let mut chunks_i = idx.chunks_exact(PARTIAL_SUMS);
+    let mut chunks_m = m.chunks_exact(PARTIAL_SUMS);
+    for (ci, cm) in (&mut chunks_i).zip(&mut chunks_m) {
+        for k in 0..PARTIAL_SUMS {
+            let tv = t[ci[k] as usize];
+            for c in 0..N_CHANNELS {
+                acc[k][c] += tv * cm[k][c];
+            }
         }
     }
-    acc
+    for (&i, mb) in chunks_i.remainder().iter().zip(chunks_m.remainder()) {
+        let tv = t[i as usize];
+        for c in 0..N_CHANNELS {
+            acc[0][c] += tv * mb[c];
+        }
+    }
+    reduce(acc)
+}
+
+/// Σ_b l[idx[b]] · w[b] over the channels (coefficient gathered, scalar weight contiguous).
+#[inline]
+fn gather_dot(l: &[Coef], idx: &[u32], w: &[f64]) -> Coef {
+    let mut acc = [[0.0; N_CHANNELS]; PARTIAL_SUMS];
+    let n = idx.len().min(w.len());
+    let (idx, w) = (&idx[..n], &w[..n]);
+    let mut chunks_i = idx.chunks_exact(PARTIAL_SUMS);
+    let mut chunks_w = w.chunks_exact(PARTIAL_SUMS);
+    for (ci, cw) in (&mut chunks_i).zip(&mut chunks_w) {
+        for k in 0..PARTIAL_SUMS {
+            let la = &l[ci[k] as usize];
+            for c in 0..N_CHANNELS {
+                acc[k][c] += la[c] * cw[k];
+            }
+        }
+    }
+    for (&i, &wb) in chunks_i.remainder().iter().zip(chunks_w.remainder()) {
+        let la = &l[i as usize];
+        for c in 0..N_CHANNELS {
+            acc[0][c] += la[c] * wb;
+        }
+    }
+    reduce(acc)
+}
+
+#[inline]
+fn reduce(acc: [Coef; PARTIAL_SUMS]) -> Coef {
+    std::array::from_fn(|c| (acc[0][c] + acc[1][c]) + (acc[2][c] + acc[3][c]))
 }
