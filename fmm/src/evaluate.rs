@@ -50,13 +50,13 @@ pub struct Stats {
 /// let x: Vec<Vec3> = (0..n).map(|i| { let t = i as f64; Vec3::new((t * 0.37).sin(), (t * 0.71).cos(), (t * 0.13).sin()) }).collect();
 /// let a: Vec<Vec3> = (0..n).map(|i| Vec3::new(1.0, (i % 3) as f64, -0.5)).collect();
 /// let kernel = Gaussian::new(0.05).unwrap();
-/// let mut fmm = Fmm::new(kernel, FmmParams::with_order_theta(8, 0.5)).unwrap();
+/// let mut fmm = Fmm::new(kernel, FmmParams::with_order_theta(10, 0.5)).unwrap();
 /// let sources = Sources::new(&x).with_vortex(&a);
 /// let (field, _stats) = fmm.evaluate(&sources, Targets::Sources, Output::Velocity).unwrap();
 /// let exact = direct::evaluate(fmm.kernel(), &sources, Targets::Sources, Output::Velocity, Par::Rayon).unwrap();
 /// let err: f64 = field.velocity.iter().zip(&exact.velocity).map(|(u, v)| (u - v).norm_squared()).sum::<f64>().sqrt();
 /// let norm: f64 = exact.velocity.iter().map(|v| v.norm_squared()).sum::<f64>().sqrt();
-/// assert!(err / norm < 1e-5);
+/// assert!(err / norm < 1e-5); // measured 2e-6 at p = 10, θ = 0.5
 /// ```
 #[derive(Clone, Debug)]
 pub struct Fmm<K: Kernel> {

@@ -1,6 +1,53 @@
 //! # vortex-fmm
 //!
-//! A fast multipole method for vortex particle methods (work in progress; see the crate README).
+//! A fast multipole method (FMM) for vortex particle methods: the velocity and velocity gradient of
+//! N vortex particles (plus point sources and dipoles) at N or M targets in O(N + M) work, with the
+//! *mollified* kernel expanded itself, so the result converges to the mollified direct sum.
+//!
+//! ## The method on one page
+//! * **Kernel.** A radial Green's function G(r) given by its radial derivative sequence
+//!   D_n = ((1/r) d/dr)ⁿ G ([`Kernel`]). Vortex particles: ψ = Σ G(|x − x_p|) α_p, u = ∇ × ψ;
+//!   sources and dipoles: Φ = Σ s_p G + m_p·∇_y G, u = −∇Φ. Built in: [`Gaussian`] (standard-deviation
+//!   core, G_σ = erf(r/√2σ)/(4πr)), [`Singular`] (1/(4πr)), [`RosenheadMoore`], [`WinckelmansLeonard`].
+//! * **Tree.** An adaptive octree ([`tree`]), split at each cell's bounding-box centre.
+//! * **Expansions.** Cartesian Taylor series of order p ([`expansion`]): P2M, M2M (exact), M2L
+//!   truncated at |k| + |m| ≤ p with the derivative tensor ∂^k G shared by the four channels
+//!   (ψ_x, ψ_y, ψ_z, Φ), L2L (exact), L2P giving u and ∇u.
+//! * **Traversal.** Dual-tree (Dehnen 2002): M2L when r_A + r_B < θ |c_A − c_B|, P2P between leaves
+//!   otherwise. G_σ is entire, so the series converge at any separation: no near-field floor in σ.
+//! * **Near field.** The direct sum ([`direct`]), vectorised, is also the test oracle.
+//! * **Parallelism.** Rayon over a fixed set of target subtrees: identical results for any thread
+//!   count ([`Par`]).
+//!
+//! ## Symbols
+//! | symbol | meaning |
+//! | --- | --- |
+//! | σ | Gaussian core size (standard deviation) |
+//! | ρ | r/σ |
+//! | α | vortex strength ∫ω dV (pseudovector) |
+//! | p | expansion order |
+//! | θ | opening angle of the acceptance criterion |
+//! | D_n | ((1/r) d/dr)ⁿ G |
+//! | G\[i\]\[j\] | ∂u_i/∂x_j (row = velocity component) |
+//!
+//! ## Example
+//! ```
+//! use vortex_fmm::{direct, Fmm, FmmParams, Gaussian, Output, Par, Sources, Targets, Vec3};
+//! use vortex_fmm::testing::{cloud, rel_l2_vec, Distribution};
+//!
+//! let c = cloud(Distribution::Helix, 3000, 1);
+//! let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
+//! let mut fmm = Fmm::new(Gaussian::new(c.h()).unwrap(), FmmParams::with_order_theta(8, 0.5)).unwrap();
+//! let (field, stats) = fmm.evaluate(&sources, Targets::Sources, Output::VelocityGradient).unwrap();
+//! let exact = direct::evaluate(fmm.kernel(), &sources, Targets::Sources, Output::VelocityGradient, Par::Rayon).unwrap();
+//! assert!(rel_l2_vec(&field.velocity, &exact.velocity) < 1e-4);
+//! assert!(stats.n_m2l > 0);
+//! ```
+//!
+//! ## References
+//! Dehnen (2002) J. Comput. Phys. 179, 27–42; Dehnen (2014) Comput. Astrophys. Cosmol. 1:1;
+//! Winckelmans & Leonard (1993) J. Comput. Phys. 109, 247–273; Cottet & Koumoutsakos (2000),
+//! *Vortex Methods*, CUP.
 #![warn(missing_docs)]
 
 pub mod direct;
