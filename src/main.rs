@@ -1,1 +1,104 @@
-fn main() {}
+//! `propwake`: the propeller solver's command line. Until the panel method and the particle wake
+//! land, it offers the engine check `ring`: the on-axis velocity of a thin Gaussian vortex ring from
+//! the FMM, against the direct sum and the analytic ring value u(z) = Γ R² / (2 (R² + z²)^{3/2}).
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use vortex_fmm::{Fmm, FmmParams, Gaussian, Output, Par, Sources, Targets, Vec3, direct};
+
+#[derive(Parser)]
+#[command(
+    name = "propwake",
+    about = "Boundary-element / vortex-particle propeller solver (engine checks for now)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// On-axis velocity of a vortex ring (Γ = 1, R = 1) of Gaussian particles: FMM, direct, analytic.
+    Ring {
+        /// Particles along the ring.
+        #[arg(long, default_value_t = 20_000)]
+        particles: usize,
+        /// Core size σ / R.
+        #[arg(long, default_value_t = 0.02)]
+        sigma: f64,
+        /// Expansion order.
+        #[arg(long, default_value_t = 8)]
+        order: usize,
+        /// Opening angle.
+        #[arg(long, default_value_t = 0.5)]
+        theta: f64,
+    },
+}
+
+fn main() -> ExitCode {
+    match Cli::parse().command {
+        Command::Ring {
+            particles,
+            sigma,
+            order,
+            theta,
+        } => match ring(particles, sigma, order, theta) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
+    }
+}
+
+fn ring(n: usize, sigma: f64, order: usize, theta: f64) -> Result<(), vortex_fmm::FmmError> {
+    let (gamma, radius) = (1.0, 1.0);
+    let ds = std::f64::consts::TAU * radius / n.max(1) as f64;
+    let angles = (0..n).map(|i| std::f64::consts::TAU * i as f64 / n as f64);
+    let positions: Vec<Vec3> = angles
+        .clone()
+        .map(|t| Vec3::new(radius * t.cos(), radius * t.sin(), 0.0))
+        .collect();
+    let alpha: Vec<Vec3> = angles
+        .map(|t| Vec3::new(-t.sin(), t.cos(), 0.0) * (gamma * ds))
+        .collect();
+    let probes: Vec<Vec3> = (0..=4000).map(|k| Vec3::new(0.0, 0.0, 0.0005 * k as f64)).collect();
+    let sources = Sources::new(&positions).with_vortex(&alpha);
+    let kernel = Gaussian::new(sigma * radius)?;
+    let mut fmm = Fmm::new(kernel, FmmParams::with_order_theta(order, theta))?;
+    let (field, stats) = fmm.evaluate(&sources, Targets::Points(&probes), Output::Velocity)?;
+    let exact = direct::evaluate(
+        &kernel,
+        &sources,
+        Targets::Points(&probes),
+        Output::Velocity,
+        Par::Rayon,
+    )?;
+    println!(
+        "{:>6} {:>14} {:>14} {:>14} {:>10}",
+        "z/R", "u_z FMM", "u_z direct", "u_z analytic", "rel err"
+    );
+    let mut worst = 0.0f64;
+    for (k, ((p, u), d)) in probes.iter().zip(&field.velocity).zip(&exact.velocity).enumerate() {
+        let analytic = gamma * radius * radius / (2.0 * (radius * radius + p.z * p.z).powf(1.5));
+        let err = (u.z - analytic).abs() / analytic;
+        worst = worst.max(err);
+        if k % 500 == 0 {
+            println!(
+                "{:>6.2} {:>14.10} {:>14.10} {:>14.10} {:>10.2e}",
+                p.z, u.z, d.z, analytic, err
+            );
+        }
+    }
+    println!(
+        "largest relative error over {} probes on 0 ≤ z ≤ 2R: {worst:.2e}",
+        probes.len()
+    );
+    println!(
+        "FMM: {:.4} s, {} M2L, {} near pairs",
+        stats.t_total_s, stats.n_m2l, stats.n_p2p_pairs
+    );
+    Ok(())
+}
