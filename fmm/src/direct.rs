@@ -110,19 +110,21 @@ impl PairMode {
     }
 }
 
-/// Adds the field of sources `range` of `src` at target `x` to `out`.
+/// Adds the field of the sources in `ranges` (index ranges of `src`) at target `x` to `out`.
+///
+/// The lane accumulators run over all ranges and are reduced once, in a fixed order.
 #[inline]
 pub(crate) fn p2p<K: Kernel>(
     kernel: &K,
     mode: PairMode,
     src: &SourceSoa,
-    range: std::ops::Range<usize>,
+    ranges: &[std::ops::Range<usize>],
     x: [f64; 3],
     out: &mut PointField,
 ) {
     macro_rules! go {
         ($g:literal, $v:literal, $s:literal, $d:literal) => {
-            p2p_mode::<K, $g, $v, $s, $d>(kernel, src, range, x, out)
+            p2p_mode::<K, $g, $v, $s, $d>(kernel, src, ranges, x, out)
         };
     }
     match (mode.gradient, mode.vortex, mode.source, mode.dipole) {
@@ -143,7 +145,7 @@ struct Acc {
 fn p2p_mode<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
     kernel: &K,
     src: &SourceSoa,
-    range: std::ops::Range<usize>,
+    ranges: &[std::ops::Range<usize>],
     x: [f64; 3],
     out: &mut PointField,
 ) {
@@ -151,17 +153,19 @@ fn p2p_mode<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, cons
         u: [[0.0; LANES]; 3],
         g: [[0.0; LANES]; 9],
     };
-    let (start, end) = (range.start, range.end);
-    let n_full = (end - start) / LANES * LANES;
-    let mut j = start;
-    while j < start + n_full {
-        let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, LANES);
-        pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, &chunk, x, &mut acc);
-        j += LANES;
-    }
-    if j < end {
-        let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, end - j);
-        pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, &chunk, x, &mut acc);
+    for range in ranges {
+        let (start, end) = (range.start, range.end);
+        let n_full = (end - start) / LANES * LANES;
+        let mut j = start;
+        while j < start + n_full {
+            let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, LANES);
+            pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, &chunk, x, &mut acc);
+            j += LANES;
+        }
+        if j < end {
+            let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, end - j);
+            pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, &chunk, x, &mut acc);
+        }
     }
     for c in 0..3 {
         out.u[c] += acc.u[c].iter().sum::<f64>();
@@ -323,7 +327,14 @@ pub fn evaluate<K: Kernel>(
     let mode = PairMode::new(&soa, output);
     let one = |(i, out): (usize, &mut PointField)| {
         let x = points[i];
-        p2p(kernel, mode, &soa, 0..soa.len(), [x.x, x.y, x.z], out);
+        p2p(
+            kernel,
+            mode,
+            &soa,
+            std::slice::from_ref(&(0..soa.len())),
+            [x.x, x.y, x.z],
+            out,
+        );
     };
     match par {
         Par::Seq => acc.iter_mut().enumerate().for_each(one),

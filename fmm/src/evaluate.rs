@@ -150,6 +150,7 @@ impl<K: Kernel> Fmm<K> {
         if let Targets::Points(points) = targets {
             self.ws.target_tree.rebuild(points, limits);
         }
+        self.ws.length = expansion_length(&self.ws.source_tree, targets, &self.ws.target_tree);
     }
 
     fn upward_pass(&mut self, table: &MultiIndexTable) {
@@ -161,15 +162,16 @@ impl<K: Kernel> Fmm<K> {
         let tasks = task_roots(tree, MIN_TASKS);
         let slices = carve(&mut ws.multipoles, n, tree, &tasks);
         let soa = &ws.soa;
+        let inv_len = 1.0 / ws.length;
         run(self.params.par, slices, |(root, m)| {
-            upward_subtree(tree, soa, table, root, m)
+            upward_subtree(tree, soa, table, root, inv_len, m)
         });
         let mut in_task = vec![false; tree.cells.len()];
         for &t in &tasks {
             in_task[t as usize..tree.cells[t as usize].subtree_end as usize].fill(true);
         }
         for id in (0..tree.cells.len() as u32).rev().filter(|&id| !in_task[id as usize]) {
-            upward_top_cell(tree, table, id, &mut ws.multipoles);
+            upward_top_cell(tree, table, id, inv_len, &mut ws.multipoles);
         }
     }
 
@@ -196,6 +198,7 @@ impl<K: Kernel> Fmm<K> {
             multipoles: &ws.multipoles,
             theta: self.params.theta,
             mode: PairMode::new(&ws.soa, output),
+            length: ws.length,
         };
         let tasks = task_roots(target_tree, MIN_TASKS);
         let local_slices = carve(&mut ws.locals, n, target_tree, &tasks);
@@ -217,6 +220,7 @@ impl<K: Kernel> Fmm<K> {
                 has_local: vec![false; n_cells],
                 acc,
                 tensor: vec![0.0; n],
+                near: Vec::new(),
                 scratch: TensorScratch::default(),
                 counts: Counts::default(),
             });
@@ -226,9 +230,11 @@ impl<K: Kernel> Fmm<K> {
             tree: target_tree,
             table,
             gradient: output.has_gradient(),
+            inv_len: 1.0 / ws.length,
         };
         let counts = run(self.params.par, outputs, |mut out| {
             scene.interact(out.root, source_root, &mut out);
+            scene.near_field(&mut out);
             down.run(out.root, out.locals, &mut out.has_local, out.acc, out.first_target);
             out.counts
         });
@@ -251,6 +257,17 @@ impl<K: Kernel> Fmm<K> {
             }
         }
     }
+}
+
+/// The length unit ℓ of the expansions: the larger root radius, or 1 when every point coincides
+/// (then no cell pair is ever well separated and the value is irrelevant).
+fn expansion_length(sources: &Octree, targets: Targets<'_>, target_tree: &Octree) -> f64 {
+    let radius = |t: &Octree| t.cells.first().map_or(0.0, |c| c.radius);
+    let r = match targets {
+        Targets::Sources => radius(sources),
+        Targets::Points(_) => radius(sources).max(radius(target_tree)),
+    };
+    if r > 0.0 && r.is_finite() { r } else { 1.0 }
 }
 
 /// Splits a per-cell coefficient array (n per cell) into the disjoint slices of the task subtrees.

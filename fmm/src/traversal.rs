@@ -11,7 +11,7 @@
 //! outside what they own, so no locks are needed and results do not depend on the thread count.
 
 use crate::direct::{PairMode, PointField, SourceSoa, p2p};
-use crate::expansion::derivatives::{TensorScratch, derivative_tensor_into};
+use crate::expansion::derivatives::{TensorScratch, scaled_derivative_tensor_into};
 use crate::expansion::operators::m2l;
 use crate::expansion::{Coef, MultiIndexTable};
 use crate::kernel::Kernel;
@@ -27,6 +27,8 @@ pub(crate) struct Scene<'a, K: Kernel> {
     pub multipoles: &'a [Coef],
     pub theta: f64,
     pub mode: PairMode,
+    /// The expansions' length unit ℓ.
+    pub length: f64,
 }
 
 /// Interaction counts of one task.
@@ -46,6 +48,8 @@ pub(crate) struct TaskOutput<'a> {
     pub has_local: Vec<bool>,
     pub acc: &'a mut [PointField],
     pub tensor: Vec<f64>,
+    /// Near-field leaf pairs (target leaf, source leaf) found by the traversal, done afterwards.
+    pub near: Vec<(u32, u32)>,
     pub scratch: TensorScratch,
     pub counts: Counts,
 }
@@ -64,7 +68,7 @@ impl<K: Kernel> Scene<'_, K> {
         if reach * reach < self.theta * self.theta * dist2 {
             self.m2l_cell(a, b, d, out);
         } else if ca.is_leaf() && cb.is_leaf() {
-            self.p2p_cells(a, b, out);
+            out.near.push((a, b));
         } else if cb.is_leaf() || (!ca.is_leaf() && ca.radius >= cb.radius) {
             for &child in ca.child_ids() {
                 self.interact(child, b, out);
@@ -78,7 +82,14 @@ impl<K: Kernel> Scene<'_, K> {
 
     fn m2l_cell(&self, a: u32, b: u32, d: [f64; 3], out: &mut TaskOutput<'_>) {
         let n = self.table.len();
-        derivative_tensor_into(self.kernel, self.table, d, &mut out.scratch, &mut out.tensor);
+        scaled_derivative_tensor_into(
+            self.kernel,
+            self.table,
+            d,
+            self.length,
+            &mut out.scratch,
+            &mut out.tensor,
+        );
         let la = (a - out.root) as usize;
         let lb = b as usize;
         m2l(
@@ -91,20 +102,31 @@ impl<K: Kernel> Scene<'_, K> {
         out.counts.m2l += 1;
     }
 
-    fn p2p_cells(&self, a: u32, b: u32, out: &mut TaskOutput<'_>) {
-        let (ca, cb) = (&self.targets.cells[a as usize], &self.sources.cells[b as usize]);
+    /// Does the near field of every target leaf of the task: all its source leaves in one pass per
+    /// target (one lane reduction per target), in traversal order.
+    pub fn near_field(&self, out: &mut TaskOutput<'_>) {
+        let mut near = std::mem::take(&mut out.near);
+        near.sort_by_key(|&(a, _)| a);
         let x = &self.targets.sorted;
-        for i in ca.points() {
-            let target = [x[0][i], x[1][i], x[2][i]];
-            p2p(
-                self.kernel,
-                self.mode,
-                self.soa,
-                cb.points(),
-                target,
-                &mut out.acc[i - out.first_target],
-            );
+        let mut ranges = Vec::new();
+        for group in near.chunk_by(|p, q| p.0 == q.0) {
+            let ca = &self.targets.cells[group[0].0 as usize];
+            ranges.clear();
+            ranges.extend(group.iter().map(|&(_, b)| self.sources.cells[b as usize].points()));
+            let n_sources: usize = ranges.iter().map(|r| r.len()).sum();
+            for i in ca.points() {
+                let target = [x[0][i], x[1][i], x[2][i]];
+                p2p(
+                    self.kernel,
+                    self.mode,
+                    self.soa,
+                    &ranges,
+                    target,
+                    &mut out.acc[i - out.first_target],
+                );
+            }
+            out.counts.p2p_pairs += (ca.len() * n_sources) as u64;
         }
-        out.counts.p2p_pairs += (ca.len() * cb.len()) as u64;
+        out.near = near;
     }
 }

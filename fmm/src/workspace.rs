@@ -22,6 +22,8 @@ pub struct Workspace {
     pub(crate) locals: Vec<Coef>,
     /// Field accumulated at the targets, in target-tree order.
     pub(crate) acc: Vec<PointField>,
+    /// Length unit ℓ of the expansions (the tree size).
+    pub(crate) length: f64,
     /// Multi-index tables for the current order.
     pub(crate) table: Option<Arc<MultiIndexTable>>,
 }

@@ -7,6 +7,13 @@
 //! |k| ≤ p − n only, C(p+4, 4) operations in all. It agrees with the closed (Hermite-type) form
 //!   ∂^k G(x) = Σ_{j : 2j ≤ k} k! / ((k−2j)! j! 2^|j|) x^(k−2j) D_{|k|−|j|}(|x|),
 //! which the tests check, together with finite differences.
+//!
+//! # Scaling
+//! D_n ∝ r^−(2n+1) leaves the f64 range at high n on tiny or huge length scales, so the recurrence
+//! runs on the dimensionless Â_n[k] = r^(2n+|k|+1) A_n[k]:
+//!   Â_n[k] = n̂_i Â_{n+1}[k − e_i] + (k_i − 1) Â_{n+1}[k − 2e_i],   Â_n[0] = d_n = r^(2n+1) D_n,
+//! with n̂ = R/r, and the result is returned in units of a length ℓ (the tree's size):
+//!   T_k = ℓ^|k| ∂^k G(R) = Â_0[k] (ℓ/r)^(|k|+1) / ℓ.
 
 use super::multi_index::{MultiIndexTable, n_coefficients};
 use crate::kernel::Kernel;
@@ -27,10 +34,26 @@ pub fn derivative_tensor_into<K: Kernel>(
     scratch: &mut TensorScratch,
     out: &mut [f64],
 ) {
+    scaled_derivative_tensor_into(kernel, table, r, 1.0, scratch, out);
+}
+
+/// Writes T[idx(k)] = ℓ^|k| ∂^k G(R) for every |k| ≤ p into `out`, with `length` = ℓ > 0 (see the
+/// module doc: no overflow or underflow for any r/ℓ the tree can produce). Requires |R| > 0.
+pub fn scaled_derivative_tensor_into<K: Kernel>(
+    kernel: &K,
+    table: &MultiIndexTable,
+    r: [f64; 3],
+    length: f64,
+    scratch: &mut TensorScratch,
+    out: &mut [f64],
+) {
     let p = table.order();
     let n = n_coefficients(p);
+    let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+    let dist = r2.sqrt();
+    let unit = [r[0] / dist, r[1] / dist, r[2] / dist];
     scratch.radial.resize(p + 1, 0.0);
-    kernel.radial_derivatives(r[0] * r[0] + r[1] * r[1] + r[2] * r[2], &mut scratch.radial);
+    kernel.scaled_radial_derivatives(r2, &mut scratch.radial);
     scratch.upper.resize(n, 0.0);
     scratch.lower.resize(n, 0.0);
     // Level n + 1 lives in `upper` (|k| ≤ p − n − 1); level n is built into `lower`, or into `out`
@@ -42,7 +65,7 @@ pub fn derivative_tensor_into<K: Kernel>(
         let next = &scratch.upper[..n];
         dest[0] = scratch.radial[level];
         for (v, s) in dest[1..len].iter_mut().zip(&table.steps()[1..len]) {
-            *v = r[s.dir as usize] * next[s.j1 as usize] + s.km1 * next[s.j2 as usize];
+            *v = unit[s.dir as usize] * next[s.j1 as usize] + s.km1 * next[s.j2 as usize];
         }
         if level > 0 {
             std::mem::swap(&mut scratch.upper, &mut scratch.lower);
@@ -50,6 +73,18 @@ pub fn derivative_tensor_into<K: Kernel>(
     }
     if p == 0 {
         out[0] = scratch.radial[0];
+    }
+    // Â_0[k] → ℓ^|k| ∂^k G = Â_0[k] (ℓ/r)^(|k|+1) / ℓ, degree by degree.
+    let ratio = length / dist;
+    let mut factor = ratio / length;
+    let mut start = 0;
+    for degree in 0..=p {
+        let end = n_coefficients(degree);
+        for v in &mut out[start..end] {
+            *v *= factor;
+        }
+        factor *= ratio;
+        start = end;
     }
 }
 

@@ -31,7 +31,7 @@ pub fn p2m(table: &MultiIndexTable, d: [f64; 3], q: &ParticleStrength, mono: &mu
             mk[c] += charge[c] * w;
         }
     }
-    if q.dipole != [0.0; 3] {
+    if q.dipole.iter().any(|v| v.abs() > 0.0) {
         for (j, &w) in mono[..n].iter().enumerate() {
             let up = table.up(j);
             for i in 0..3 {

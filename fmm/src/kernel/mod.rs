@@ -66,6 +66,22 @@ pub trait Kernel: Send + Sync {
 
     /// D_1, D_2, D_3 at `r2` = r² for the pair interaction (finite for every r2 ≥ 0).
     fn pair_factors(&self, r2: f64) -> PairFactors;
+
+    /// Writes the scaled sequence d_n(r) = r^(2n+1) D_n(r) into `out[n]` (r > 0).
+    ///
+    /// The expansions use d_n, which stays O(1)·(2n−1)!! for any length scale, so high orders neither
+    /// overflow at tiny r nor underflow at huge r. The default multiplies
+    /// [`radial_derivatives`](Kernel::radial_derivatives) by r^(2n+1), which is exact where D_n itself
+    /// is representable; built-in kernels compute d_n directly.
+    fn scaled_radial_derivatives(&self, r2: f64, out: &mut [f64]) {
+        self.radial_derivatives(r2, out);
+        let r = r2.sqrt();
+        let mut scale = r;
+        for v in out.iter_mut() {
+            *v *= scale;
+            scale *= r2;
+        }
+    }
 }
 
 impl<K: Kernel + ?Sized> Kernel for &K {
@@ -81,6 +97,9 @@ impl<K: Kernel + ?Sized> Kernel for &K {
     #[inline(always)]
     fn pair_factors(&self, r2: f64) -> PairFactors {
         (**self).pair_factors(r2)
+    }
+    fn scaled_radial_derivatives(&self, r2: f64, out: &mut [f64]) {
+        (**self).scaled_radial_derivatives(r2, out)
     }
 }
 

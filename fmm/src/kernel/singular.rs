@@ -32,8 +32,8 @@ impl Kernel for Singular {
 
     /// D_0 = 1/(4πr), D_{n+1} = −(2n+1) D_n / r² (error ≈ n ulps; for r > 0 only).
     fn radial_derivatives(&self, r2: f64, out: &mut [f64]) {
-        let inv_r = 1.0 / r2.sqrt();
-        let inv_r2 = inv_r * inv_r;
+        let inv_r2 = 1.0 / r2;
+        let inv_r = r2.sqrt() * inv_r2;
         let mut d = INV_4PI * inv_r;
         for (n, out_n) in out.iter_mut().enumerate() {
             *out_n = d;
@@ -41,11 +41,21 @@ impl Kernel for Singular {
         }
     }
 
+    /// d_n = r^(2n+1) D_n = (−1)ⁿ (2n−1)!!/(4π), independent of r.
+    fn scaled_radial_derivatives(&self, _r2: f64, out: &mut [f64]) {
+        let mut d = INV_4PI;
+        for (n, out_n) in out.iter_mut().enumerate() {
+            *out_n = d;
+            d *= -((2 * n + 1) as f64);
+        }
+    }
+
     /// D_1 = −1/(4πr³), D_2 = 3/(4πr⁵), D_3 = −15/(4πr⁷); all zero at r2 = 0 (a select, no branch).
+    /// 1/r = √r²/r² runs the square root and the division side by side (not one after the other).
     #[inline(always)]
     fn pair_factors(&self, r2: f64) -> PairFactors {
-        let inv_r = 1.0 / r2.sqrt();
-        let inv_r2 = inv_r * inv_r;
+        let inv_r2 = 1.0 / r2;
+        let inv_r = r2.sqrt() * inv_r2;
         let d1 = -INV_4PI * inv_r * inv_r2;
         let d2 = -3.0 * d1 * inv_r2;
         let d3 = -5.0 * d2 * inv_r2;
@@ -104,8 +114,9 @@ mod tests {
                 ..ConformanceSpec::for_length_scale(l)
             };
             let report = check(&Singular, &spec).unwrap_or_else(|e| panic!("{e}"));
-            // pair_factors and the recurrence do the same ≤ 3 roundings per order: a few ε apart.
-            assert!(report.pair_factors_max_rel <= 8.0 * f64::EPSILON, "{report:?}");
+            // Both compute 1/r (1.5 ulp) and 1/r² (0.5 ulp) the same way and then differ only in the
+            // order of ≤ 6 roundings of ½ ulp: ≤ 4.5 ulp each side, 16 ε bounds the difference.
+            assert!(report.pair_factors_max_rel <= 16.0 * f64::EPSILON, "{report:?}");
         }
     }
 }
