@@ -2,6 +2,9 @@
 //! fixed N, with the direct sum at the smaller N as the crossover baseline. Gaussian kernel with
 //! σ = h on the uniform cube, velocity and gradient.
 
+// criterion_group! and criterion_main! generate undocumented functions.
+#![allow(missing_docs)]
+
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use vortex_fmm::testing::{Distribution, cloud};
 use vortex_fmm::{Fmm, FmmParams, Gaussian, Output, Par, Sources, Targets, direct};

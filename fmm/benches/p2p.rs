@@ -1,6 +1,9 @@
 //! P2P throughput per kernel: the direct sum of M sources at M targets, velocity and velocity +
 //! gradient, reported as pair interactions per second (`Throughput::Elements(M²)`).
 
+// criterion_group! and criterion_main! generate undocumented functions.
+#![allow(missing_docs)]
+
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use vortex_fmm::testing::{Distribution, cloud};
 use vortex_fmm::{

@@ -26,7 +26,10 @@ fn main() {
     let m: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(4096);
     let h = cloud(Distribution::Uniform, m, 11).h();
     let gaussian = Gaussian::new(h).expect("positive sigma");
-    for (name, out) in [("velocity", Output::Velocity), ("velocity_gradient", Output::VelocityGradient)] {
+    for (name, out) in [
+        ("velocity", Output::Velocity),
+        ("velocity_gradient", Output::VelocityGradient),
+    ] {
         println!("singular {name}: {:.3e} pairs/s (1 thread)", rate(&Singular, m, out));
         println!("gaussian {name}: {:.3e} pairs/s (1 thread)", rate(&gaussian, m, out));
     }

@@ -59,6 +59,35 @@ impl SourceSoa {
         }
     }
 
+    /// Overwrites with the sources of `ranges` of `src`, contiguous and padded with zero-strength
+    /// sources (placed on the last copied one) to a multiple of [`LANES`], so the pair loop runs on
+    /// full lane chunks only.
+    pub fn gather_padded(&mut self, src: &SourceSoa, ranges: &[std::ops::Range<usize>]) {
+        let n: usize = ranges.iter().map(|r| r.len()).sum();
+        let padded = n.div_ceil(LANES) * LANES;
+        let copy = |dst: &mut Vec<f64>, from: &[f64], pad_with_last: bool| {
+            dst.clear();
+            if from.is_empty() {
+                return;
+            }
+            for r in ranges {
+                dst.extend_from_slice(&from[r.clone()]);
+            }
+            let fill = if pad_with_last {
+                dst.last().copied().unwrap_or(0.0)
+            } else {
+                0.0
+            };
+            dst.resize(padded, fill);
+        };
+        for d in 0..3 {
+            copy(&mut self.pos[d], &src.pos[d], true);
+            copy(&mut self.alpha[d], &src.alpha[d], false);
+            copy(&mut self.dipole[d], &src.dipole[d], false);
+        }
+        copy(&mut self.source, &src.source, false);
+    }
+
     /// Number of sources.
     pub fn len(&self) -> usize {
         self.pos[0].len()

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use rayon::prelude::{IntoParallelIterator, ParallelIterator};
 
-use crate::direct::{PairMode, PointField, validate_inputs};
+use crate::direct::{PairMode, PointField, SourceSoa, validate_inputs};
 use crate::error::FmmError;
 use crate::expansion::MultiIndexTable;
 use crate::expansion::derivatives::TensorScratch;
@@ -221,6 +221,7 @@ impl<K: Kernel> Fmm<K> {
                 acc,
                 tensor: vec![0.0; n],
                 near: Vec::new(),
+                gathered: SourceSoa::default(),
                 scratch: TensorScratch::default(),
                 counts: Counts::default(),
             });

@@ -50,6 +50,8 @@ pub(crate) struct TaskOutput<'a> {
     pub tensor: Vec<f64>,
     /// Near-field leaf pairs (target leaf, source leaf) found by the traversal, done afterwards.
     pub near: Vec<(u32, u32)>,
+    /// The near-field sources of one target leaf, gathered contiguously (scratch).
+    pub gathered: SourceSoa,
     pub scratch: TensorScratch,
     pub counts: Counts,
 }
@@ -113,20 +115,38 @@ impl<K: Kernel> Scene<'_, K> {
             let ca = &self.targets.cells[group[0].0 as usize];
             ranges.clear();
             ranges.extend(group.iter().map(|&(_, b)| self.sources.cells[b as usize].points()));
+            merge_adjacent(&mut ranges);
             let n_sources: usize = ranges.iter().map(|r| r.len()).sum();
+            out.gathered.gather_padded(self.soa, &ranges);
+            let all = 0..out.gathered.len();
             for i in ca.points() {
                 let target = [x[0][i], x[1][i], x[2][i]];
+                let acc = &mut out.acc[i - out.first_target];
                 p2p(
                     self.kernel,
                     self.mode,
-                    self.soa,
-                    &ranges,
+                    &out.gathered,
+                    std::slice::from_ref(&all),
                     target,
-                    &mut out.acc[i - out.first_target],
+                    acc,
                 );
             }
             out.counts.p2p_pairs += (ca.len() * n_sources) as u64;
         }
         out.near = near;
     }
+}
+
+/// Sorts index ranges and merges those that touch, so the pair loop runs over fewer, longer runs
+/// (fewer partially filled lane chunks). The result depends only on the input set.
+fn merge_adjacent(ranges: &mut Vec<std::ops::Range<usize>>) {
+    ranges.sort_unstable_by_key(|r| r.start);
+    let mut merged: Vec<std::ops::Range<usize>> = Vec::with_capacity(ranges.len());
+    for r in ranges.drain(..) {
+        match merged.last_mut() {
+            Some(last) if last.end == r.start => last.end = r.end,
+            _ => merged.push(r),
+        }
+    }
+    *ranges = merged;
 }

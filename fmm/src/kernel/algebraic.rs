@@ -3,11 +3,11 @@
 //! $$\Big(\frac1r\frac{d}{dr}\Big)^n h_k=(-1)^n(2k+1)(2k+3)\cdots(2k+2n-1)\,(r^2+\delta^2)^{-k-n-1/2}.$$
 //! * Rosenhead–Moore (Rosenhead 1930, Proc. R. Soc. A 127, 590; Moore 1972): G = h_0/(4π),
 //!   $$D_n=\frac{(-1)^n(2n-1)!!}{4\pi}\,s^{-n-1/2},\qquad s=r^2+\delta^2,\qquad
-//!     -\Delta G=\frac{3}{4\pi}\frac{\delta^2}{s^{5/2}};$$
+//!   -\Delta G=\frac{3}{4\pi}\frac{\delta^2}{s^{5/2}};$$
 //! * Winckelmans–Leonard (Winckelmans & Leonard 1993, J. Comput. Phys. 109, 247, the "high-order
 //!   algebraic" kernel): G = (r² + 3δ²/2)/(4π s^{3/2}) = (h_0 + (δ²/2) h_1)/(4π),
 //!   $$D_n=\frac{(-1)^n(2n-1)!!}{4\pi}\,s^{-n-1/2}\Big(1+\frac{(2n+1)\,\delta^2}{2s}\Big),\qquad
-//!     -\Delta G=\frac{15}{8\pi}\frac{\delta^4}{s^{7/2}}.$$
+//!   -\Delta G=\frac{15}{8\pi}\frac{\delta^4}{s^{7/2}}.$$
 //!
 //! Conventions: r = x − y; δ is the core radius; both kernels are regular at r = 0 with
 //! D_n(0) = (−1)ⁿ(2n−1)!!/(4πδ^{2n+1}) (times 1 + (2n+1)/2 for Winckelmans–Leonard). All terms have
@@ -38,8 +38,8 @@ fn saturate(x: f64) -> f64 {
 
 /// Writes A_n = (−1)ⁿ(2n−1)!! s^{−n−1/2}/(4π), the Rosenhead–Moore D_n, into `out` (n ulps).
 fn h0_derivatives(s: f64, out: &mut [f64]) {
-    let inv_sqrt_s = 1.0 / s.sqrt();
-    let inv_s = inv_sqrt_s * inv_sqrt_s;
+    let inv_s = 1.0 / s;
+    let inv_sqrt_s = s.sqrt() * inv_s;
     let mut d = INV_4PI * inv_sqrt_s;
     for (n, out_n) in out.iter_mut().enumerate() {
         *out_n = d;
@@ -47,11 +47,22 @@ fn h0_derivatives(s: f64, out: &mut [f64]) {
     }
 }
 
-/// (A_1, A_2, A_3) of [`h0_derivatives`] and 1/s, branch-free.
+/// Writes r^{2n+1} A_n = (−1)ⁿ(2n−1)!! (r²/s)^{n+1/2}/(4π) into `out` (r²/s ≤ 1: no overflow).
+fn h0_scaled_derivatives(r2: f64, s: f64, out: &mut [f64]) {
+    let w = r2 / s;
+    let mut d = INV_4PI * w.sqrt();
+    for (n, out_n) in out.iter_mut().enumerate() {
+        *out_n = d;
+        d *= -((2 * n + 1) as f64) * w;
+    }
+}
+
+/// (A_1, A_2, A_3) of [`h0_derivatives`] and 1/s, branch-free; 1/√s = √s/s runs the square root
+/// and the division side by side.
 #[inline(always)]
 fn h0_pair(s: f64) -> ([f64; 3], f64) {
-    let inv_sqrt_s = 1.0 / s.sqrt();
-    let inv_s = inv_sqrt_s * inv_sqrt_s;
+    let inv_s = 1.0 / s;
+    let inv_sqrt_s = s.sqrt() * inv_s;
     let a1 = -INV_4PI * inv_sqrt_s * inv_s;
     let a2 = -3.0 * a1 * inv_s;
     let a3 = -5.0 * a2 * inv_s;
@@ -107,6 +118,11 @@ impl Kernel for RosenheadMoore {
     /// D_n = (−1)ⁿ(2n−1)!! s^{−n−1/2}/(4π) by D_{n+1} = −(2n+1) D_n/s (n ulps).
     fn radial_derivatives(&self, r2: f64, out: &mut [f64]) {
         h0_derivatives(r2 + self.delta2, out);
+    }
+
+    /// d_n = r^{2n+1} D_n = (−1)ⁿ(2n−1)!! (r²/s)^{n+1/2}/(4π).
+    fn scaled_radial_derivatives(&self, r2: f64, out: &mut [f64]) {
+        h0_scaled_derivatives(r2, r2 + self.delta2, out);
     }
 
     /// D_1..D_3 of the closed form (a few ulps; finite for every r2 ≥ 0).
@@ -171,6 +187,16 @@ impl Kernel for WinckelmansLeonard {
     fn radial_derivatives(&self, r2: f64, out: &mut [f64]) {
         let s = r2 + self.delta2;
         h0_derivatives(s, out);
+        let q = 0.5 * self.delta2 / s;
+        for (n, out_n) in out.iter_mut().enumerate() {
+            *out_n *= 1.0 + (2 * n + 1) as f64 * q;
+        }
+    }
+
+    /// d_n = r^{2n+1} D_n: the Rosenhead–Moore sequence scaled, times 1 + (2n+1) δ²/(2s).
+    fn scaled_radial_derivatives(&self, r2: f64, out: &mut [f64]) {
+        let s = r2 + self.delta2;
+        h0_scaled_derivatives(r2, s, out);
         let q = 0.5 * self.delta2 / s;
         for (n, out_n) in out.iter_mut().enumerate() {
             *out_n *= 1.0 + (2 * n + 1) as f64 * q;
@@ -267,6 +293,33 @@ mod tests {
                     "{} r {r}: {lap:e} vs {zeta:e}",
                     k.name()
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn scaled_sequence_is_scale_free() {
+        // d_n = r^{2n+1} D_n depends on r/δ only; the inputs (r/δ·L)² and δ² carry ≤ 2 extra roundings
+        // felt with weight ≤ n + 1/2, plus ~n ulps of recurrence: 8(n+2) ε.
+        let (mut d_ref, mut d) = ([0.0; 24], [0.0; 24]);
+        for t in [1e-3, 0.5, 2.0, 100.0] {
+            for make in [
+                |l: f64| Box::new(RosenheadMoore::new(l).unwrap()) as Box<dyn Kernel>,
+                |l: f64| Box::new(WinckelmansLeonard::new(l).unwrap()) as Box<dyn Kernel>,
+            ] {
+                make(1.0).scaled_radial_derivatives(t * t, &mut d_ref);
+                for l in [1e-150, 1e-9, 1e9, 1e150] {
+                    make(l).scaled_radial_derivatives((t * l) * (t * l), &mut d);
+                    for n in 0..24 {
+                        let tol = 8.0 * (n + 2) as f64 * f64::EPSILON;
+                        assert!(
+                            rel(d[n], d_ref[n]) <= tol,
+                            "r/δ {t}, L {l}, n {n}: {:e} vs {:e}",
+                            d[n],
+                            d_ref[n]
+                        );
+                    }
+                }
             }
         }
     }

@@ -12,7 +12,10 @@
 //!    *Numerical Recipes*, 3rd ed., §5.7);
 //! 4. **origin**: `pair_factors(0)` is finite ([`Origin::Regular`]) or exactly zero
 //!    ([`Origin::Singular`]);
-//! 5. **far field** (only if asked, [`FarField::Coulomb`]): 4πr D_0(r_max) → 1, i.e. G → 1/(4πr).
+//! 5. **far field** (only if asked, [`FarField::Coulomb`]): 4πr D_0(r_max) → 1, i.e. G → 1/(4πr);
+//! 6. **scaled sequence**: `scaled_radial_derivatives` is finite and equals r^{2n+1} D_n to
+//!    (n + 1)·`rel_tol` wherever that product is a normal number (both sides, and r^{2n+1}, come
+//!    from n-step recurrences whose rounding grows linearly with n).
 //!
 //! A kernel written outside this crate calls [`check`] in its own tests:
 //! ```
@@ -125,6 +128,8 @@ pub enum Check {
     Origin,
     /// 4πr D_0(r) → 1.
     FarField,
+    /// `scaled_radial_derivatives` is finite and equals r^{2n+1} D_n.
+    ScaledRadial,
 }
 
 impl std::fmt::Display for Check {
@@ -135,6 +140,7 @@ impl std::fmt::Display for Check {
             Check::FiniteDifference => "D_{n+1} = (1/r) dD_n/dr",
             Check::Origin => "pair factors at r = 0",
             Check::FarField => "Coulomb far field",
+            Check::ScaledRadial => "scaled radial derivatives d_n = r^(2n+1) D_n",
         })
     }
 }
@@ -148,6 +154,8 @@ pub struct ConformanceReport {
     pub finite_difference_max_rel: f64,
     /// |4πr D_0 − 1| at r_max, when checked.
     pub far_field_rel: Option<f64>,
+    /// max |d_n − r^{2n+1} D_n| / ((n + 1) |r^{2n+1} D_n|) over n ≤ max_order + 3 and all radii.
+    pub scaled_max_rel: f64,
 }
 
 /// Why a kernel failed [`check`].
@@ -217,10 +225,14 @@ pub fn check<K: Kernel + ?Sized>(kernel: &K, spec: &ConformanceSpec) -> Result<C
         .map_err(|source| ConformanceFailure::InvalidParameters { kernel: name, source })?;
     let mut report = ConformanceReport::default();
     let mut d = vec![0.0; spec.max_order + 4];
+    let mut d_scaled = vec![0.0; spec.max_order + 4];
     for i in 0..spec.n_radii {
         let r = radius(spec, i);
         kernel.radial_derivatives(r * r, &mut d);
-        check_finite(name, r, &d)?;
+        check_finite(name, Check::Finite, r, &d)?;
+        kernel.scaled_radial_derivatives(r * r, &mut d_scaled);
+        let dev = check_scaled(name, spec, r, &d, &d_scaled)?;
+        report.scaled_max_rel = report.scaled_max_rel.max(dev);
         let dev = check_pair_factors(kernel, spec, r, &d)?;
         report.pair_factors_max_rel = report.pair_factors_max_rel.max(dev);
         let dev = check_finite_difference(kernel, spec, r, &d)?;
@@ -257,20 +269,17 @@ fn radius(spec: &ConformanceSpec, i: usize) -> f64 {
     spec.r_min * (spec.r_max / spec.r_min).powf(t)
 }
 
-/// |got − expected| / |expected| (0 when equal, ∞ when only expected is 0).
+/// |got − expected| / |expected| (0 when equal, ∞ when only expected is 0, NaN for ∞ − ∞).
 fn relative_deviation(got: f64, expected: f64) -> f64 {
-    if got == expected {
-        0.0
-    } else {
-        ((got - expected) / expected).abs()
-    }
+    let diff = (got - expected).abs();
+    if diff == 0.0 { 0.0 } else { diff / expected.abs() }
 }
 
-fn check_finite(kernel: &'static str, r: f64, d: &[f64]) -> Result<(), ConformanceFailure> {
+fn check_finite(kernel: &'static str, check: Check, r: f64, d: &[f64]) -> Result<(), ConformanceFailure> {
     match d.iter().position(|v| !v.is_finite()) {
         Some(n) => Err(ConformanceFailure::NotFinite {
             kernel,
-            check: Check::Finite,
+            check,
             n,
             r,
             value: d[n],
@@ -279,6 +288,41 @@ fn check_finite(kernel: &'static str, r: f64, d: &[f64]) -> Result<(), Conforman
     }
 }
 
+/// Compares d_n (scaled) with r^{2n+1} D_n wherever the latter is a normal number.
+fn check_scaled(
+    kernel: &'static str,
+    spec: &ConformanceSpec,
+    r: f64,
+    d: &[f64],
+    d_scaled: &[f64],
+) -> Result<f64, ConformanceFailure> {
+    check_finite(kernel, Check::ScaledRadial, r, d_scaled)?;
+    let mut worst: f64 = 0.0;
+    let mut r_pow = r;
+    for (n, (&dn, &got)) in d.iter().zip(d_scaled).enumerate() {
+        let expected = dn * r_pow;
+        r_pow *= r * r;
+        if !expected.is_normal() {
+            continue;
+        }
+        let deviation = relative_deviation(got, expected);
+        let tol = (n + 1) as f64 * spec.rel_tol;
+        if !(deviation <= tol) {
+            return Err(ConformanceFailure::Mismatch {
+                kernel,
+                check: Check::ScaledRadial,
+                n,
+                r,
+                got,
+                expected,
+                deviation,
+                tol,
+            });
+        }
+        worst = worst.max(deviation / (n + 1) as f64);
+    }
+    Ok(worst)
+}
 fn check_pair_factors<K: Kernel + ?Sized>(
     kernel: &K,
     spec: &ConformanceSpec,
@@ -420,6 +464,8 @@ mod tests {
         NanTop,
         /// Non-zero at the origin although declared singular.
         Origin,
+        /// scaled_radial_derivatives' d_2 is 1e-6 off.
+        ScaledD2,
     }
 
     impl Kernel for Broken {
@@ -435,6 +481,19 @@ mod tests {
                 Defect::RadialD4 if out.len() > 4 => out[4] *= 1.0 + 1e-6,
                 Defect::NanTop if out.len() > 23 => out[23] = f64::NAN,
                 _ => {}
+            }
+        }
+        fn scaled_radial_derivatives(&self, r2: f64, out: &mut [f64]) {
+            // As the trait's default (consistent with radial_derivatives), unless that is the defect.
+            self.radial_derivatives(r2, out);
+            let r = r2.sqrt();
+            let mut scale = r;
+            for v in out.iter_mut() {
+                *v *= scale;
+                scale *= r2;
+            }
+            if let Defect::ScaledD2 = self.0 {
+                out[2] *= 1.0 + 1e-6;
             }
         }
         fn pair_factors(&self, r2: f64) -> PairFactors {
@@ -517,6 +576,22 @@ mod tests {
     }
 
     #[test]
+    fn catches_wrong_scaled_sequence() {
+        let err = check(&Broken(Defect::ScaledD2), &singular_spec()).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                ConformanceFailure::Mismatch {
+                    check: Check::ScaledRadial,
+                    n: 2,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+    }
+
+    #[test]
     fn catches_wrong_far_field() {
         // A Gaussian whose core reaches r_max is not Coulombic there: erf(100/(√2·40)) = 0.9876.
         let spec = ConformanceSpec {
@@ -539,8 +614,9 @@ mod tests {
     #[test]
     fn report_is_within_tolerances_for_the_singular_kernel() {
         let report = check(&Singular, &singular_spec()).unwrap();
-        // Exact closed forms on both sides: a few ε; the difference quotient ≈ 2e-11 (module doc).
-        assert!(report.pair_factors_max_rel <= 8.0 * f64::EPSILON, "{report:?}");
+        // The same closed form on both sides, rounded in a different order: 16 ε (see singular.rs);
+        // the difference quotient ≈ 2e-11 (module doc).
+        assert!(report.pair_factors_max_rel <= 16.0 * f64::EPSILON, "{report:?}");
         assert!(report.finite_difference_max_rel <= 1e-9, "{report:?}");
         assert_eq!(report.far_field_rel, None);
     }

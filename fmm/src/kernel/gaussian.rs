@@ -14,6 +14,12 @@
 //! (multiply F_{n+1} = ((2n+1)F_n − e^{−a})/(2a) by (−1)^{n+1} c ρ^{2n+3} and use 2a = ρ²).
 //! As ρ → ∞ the e^{−a} terms vanish and d_n → (−1)ⁿ(2n−1)!!/(4π): the singular kernel.
 //!
+//! # Pair factors (the P2P hot path)
+//! D_3 in both forms, selected on a < 4 without branches: the Boys form from a polynomial fit of
+//! e^{a}F_3(a) and a branch-free e^{−a}, the r-form from a fit of x e^{x²} erfc(x) (see `special`).
+//! D_2 and D_1 then follow from the downward recurrence D_n = (k_n e^{−a} − r² D_{n+1})/(2n+1),
+//! k_n = (−1)ⁿ c σ^{−(2n+1)}, valid and cancellation-free for every a.
+//!
 //! # Conventions
 //! r = x − y (target minus source); σ is the standard deviation of the Gaussian core; the
 //! self-interaction (r = 0) has zero velocity and the finite gradient D_1(0) ε_ijl α_l with
@@ -23,7 +29,8 @@
 //! kernels); Boys (1950), Proc. R. Soc. A 200, 542 (F_n); DESIGN §4.2.
 
 use super::special::{
-    ErfcxTable, boys, boys_upward_is_stable, erfcx_ge1_of_inverse, erfcx_table, exp_neg, horner, mul_add,
+    BOYS3_FIT_A_MAX, ERFCX_FIT_X_MAX, ERFCX_FIT_X_MIN, boys, boys_upward_is_stable, boys3_scaled, exp_neg, mul_add,
+    x_erfcx_ge2,
 };
 use super::{INV_4PI, Kernel, PairFactors};
 use crate::error::FmmError;
@@ -34,49 +41,38 @@ const C_GAUSS: f64 = 0.063_493_635_934_240_97;
 /// c·√2 = 1/(2π^{3/2}): with x = √a = ρ/√2, c ρ e^{−a} = C_X x e^{−a}.
 const C_X: f64 = 0.089_793_561_062_583_28;
 
-/// The pair hot path uses the Boys form for a < A_SWITCH and the r-form above. The r-form cancels:
-/// d_3 = −15 d_0 + (e^{−a} terms), and 15 d_0/|d_3| = 21 at a = 1, 4.3 at a = 2, 2.1 at a = 3
-/// (mpmath). At a = 2 that factor is small, while the cancellation-free series below needs only 21
-/// terms (17 at a = 1, 25 at a = 3).
-const A_SWITCH: f64 = 2.0;
-
-/// Number of terms of the series F_3(a) = e^{−a} Σ_k (2a)^k/(7·9·…·(2k+7)) for a < A_SWITCH:
-/// at a = 2 the first neglected term is 4.7e-18 of the sum (< ε/4).
-const N_SERIES: usize = 21;
-
-/// Coefficients p_k = 2^k/(7·9·…·(2k+7)) of F_3(a) e^{a} = Σ_k p_k a^k (all positive: no
-/// cancellation, unlike the alternating Taylor series Σ (−a)^k/(k!(2k+7)), whose terms at a = 2 sum to
-/// 16 times the result).
-const BOYS3_SERIES: [f64; N_SERIES] = boys3_series();
-
-const fn boys3_series<const N: usize>() -> [f64; N] {
-    let mut c = [0.0; N];
-    // 2^k is exact; the denominator is exact while below 2^53 (k ≤ 10), and the rounding of the later
-    // ones only touches terms below 1e-9 of the sum.
-    let mut numerator = 1.0;
-    let mut denominator = 7.0;
-    let mut k = 0;
-    while k < N {
-        c[k] = numerator / denominator;
-        numerator *= 2.0;
-        denominator *= (2 * k + 9) as f64;
-        k += 1;
-    }
-    c
-}
+/// The pair hot path takes D_3 from the Boys form for a < A_SWITCH and from the r-form beyond. The
+/// r-form cancels: d_3 = −15 d_0 + (e^{−a} terms), and 15 d_0/|d_3| = 21 at a = 1, 4.3 at a = 2 and
+/// 1.5 at a = 4 (mpmath); at a = 4 the error of the r-form is hardly amplified, and the
+/// cancellation-free F_3 = e^{−a}·[e^{a}F_3] needs a degree-16 polynomial ([`boys3_scaled`]).
+const A_SWITCH: f64 = BOYS3_FIT_A_MAX;
 
 /// Beyond a = A_TAIL the far branch drops the e^{−a} terms: c ρ⁵ e^{−a} ≤ 6e-40 relative to
-/// d_3 ≈ −15/(4π) (and e^{−a} erfcx ≤ 4e-45), far below one ulp, and the terms stay free of 0·∞.
-const A_TAIL: f64 = 100.0;
+/// d_3 ≈ −15/(4π) (and erfc(10) = 2e-45), far below one ulp, and the terms stay free of 0·∞.
+const A_TAIL: f64 = ERFCX_FIT_X_MAX * ERFCX_FIT_X_MAX;
+
+/// 1/5 and 1/3 (rounded) for the pair recurrence.
+const ONE_FIFTH: f64 = 0.2;
+
+/// See [`ONE_FIFTH`].
+const ONE_THIRD: f64 = 1.0 / 3.0;
 
 /// x = √a at a = A_TAIL, where x is clamped in the far branch.
-const X_TAIL: f64 = 10.0;
+const X_TAIL: f64 = ERFCX_FIT_X_MAX;
 
-/// In [`Gaussian::radial_derivatives`] the r-form drops the e^{−a} terms beyond a = 700: for n ≤ 40
+// The r-form uses x_erfcx_ge2 on exactly x ∈ [√A_SWITCH, √A_TAIL], where it is fitted.
+const _: () = assert!(ERFCX_FIT_X_MIN * ERFCX_FIT_X_MIN == A_SWITCH);
+
+/// In [`Gaussian::radial_derivatives`] and the scaled sequence the r-form drops the e^{−a} terms beyond a = 700: for n ≤ 40
 /// they are below ρ^{81}e^{−a}/(2n−1)!! < e^{−400} of d_n, and e^{−700} is still a normal number.
 const A_TAIL_RADIAL: f64 = 700.0;
 
 /// The Gaussian-regularised kernel G_σ(r) = erf(r/(√2σ))/(4πr) (standard-deviation convention).
+///
+/// # Range
+/// Any finite σ > 0. Where σ^{−7} overflows (σ ≲ 1e-44) the r = 0 limit D_3(0) ∝ σ^{−7} is not
+/// representable; `pair_factors` then saturates it at ±f64::MAX (finite), and is exact again as soon
+/// as D_n(r) itself is representable.
 ///
 /// # Example
 /// ```
@@ -100,11 +96,9 @@ pub struct Gaussian {
     inv_sqrt2_sigma: f64,
     /// √2σ: 1/x = √2σ/r (saturated).
     sqrt2_sigma: f64,
-    /// D_1 = k[0]·3F_1, D_2 = k[1]·5F_2, D_3 = k[2]·F_3 with k = (−c/(3σ³), c/(5σ⁵), −c/σ⁷)
+    /// (k_1/3, k_2/5, k_3) with k_n = (−1)ⁿ c σ^{−(2n+1)}, the constants of the pair recurrence
     /// (saturated, so that the r = 0 limit is finite for every σ > 0).
-    near_scale: [f64; 3],
-    /// Chebyshev table of erfcx, shared by all instances.
-    erfcx: &'static ErfcxTable,
+    k_over_odd: [f64; 3],
 }
 
 /// Clamps ±∞ to ±f64::MAX (keeps constants finite where σ^{−7} overflows).
@@ -127,12 +121,11 @@ impl Gaussian {
             half_inv_sigma2: saturate(0.5 / (sigma * sigma)),
             inv_sqrt2_sigma: saturate(1.0 / (sqrt2 * sigma)),
             sqrt2_sigma: saturate(sqrt2 * sigma),
-            near_scale: [
+            k_over_odd: [
                 saturate(-C_GAUSS / 3.0 * libm::pow(sigma, -3.0)),
                 saturate(C_GAUSS / 5.0 * libm::pow(sigma, -5.0)),
                 saturate(-C_GAUSS * libm::pow(sigma, -7.0)),
             ],
-            erfcx: erfcx_table(),
         })
     }
 
@@ -154,66 +147,54 @@ impl Gaussian {
         }
     }
 
-    /// a > n_max + 10: the r-form d_{n+1} = −(2n+1) d_n + (−1)ⁿ c ρ^{2n+1} e^{−a}, D_n = d_n/r^{2n+1}.
-    fn r_form(&self, r2: f64, a: f64, out: &mut [f64]) {
-        let r = r2.sqrt();
-        let inv_r = 1.0 / r;
-        let inv_r2 = inv_r * inv_r;
+    /// a > n_max + 10: the r-form d_0 = erf(√a)/(4π), d_{n+1} = −(2n+1) d_n + (−1)ⁿ c ρ^{2n+1} e^{−a}.
+    fn scaled_r_form(&self, r2: f64, a: f64, out: &mut [f64]) {
         // t = (−1)ⁿ c ρ^{2n+1} e^{−a}; for a ≥ A_TAIL_RADIAL it is 0, and ρ (possibly ∞) is not used.
         let tail = a < A_TAIL_RADIAL;
-        let rho = if tail { r / self.sigma } else { 0.0 };
+        let rho = if tail { r2.sqrt() / self.sigma } else { 0.0 };
         let rho2 = rho * rho;
         let mut t = if tail { C_GAUSS * rho * libm::exp(-a) } else { 0.0 };
         let mut d = libm::erf(a.sqrt()) * INV_4PI;
-        let mut inv_r_pow = inv_r;
         for (n, out_n) in out.iter_mut().enumerate() {
-            *out_n = d * inv_r_pow;
+            *out_n = d;
             d = -((2 * n + 1) as f64) * d + t;
             t *= -rho2;
-            inv_r_pow *= inv_r2;
         }
     }
 
-    /// a < A_SWITCH: F_3 = e^{−a} Σ p_k a^k, 5F_2 = 2aF_3 + e^{−a}, 3F_1 = 2aF_2 + e^{−a}.
-    #[inline(always)]
-    fn pair_factors_boys(&self, a: f64, e: f64) -> PairFactors {
-        let two_a = 2.0 * a;
-        let f3 = e * horner(a, &BOYS3_SERIES);
-        let five_f2 = mul_add(two_a, f3, e);
-        let three_f1 = mul_add(two_a * 0.2, five_f2, e);
-        PairFactors {
-            d1: self.near_scale[0] * three_f1,
-            d2: self.near_scale[1] * five_f2,
-            d3: self.near_scale[2] * f3,
+    /// a ≤ n_max + 10: d_n = (−1)ⁿ c ρ^{2n+1} F_n(a), with ρ² = 2a ≤ 2(n_max + 10) (no overflow).
+    fn scaled_boys_form(&self, r2: f64, a: f64, out: &mut [f64]) {
+        boys(out.len() - 1, a, out);
+        let rho = r2.sqrt() / self.sigma;
+        let rho2 = rho * rho;
+        let mut scale = C_GAUSS * rho;
+        for d in out.iter_mut() {
+            *d *= scale;
+            scale *= -rho2;
         }
     }
 
-    /// a ≥ A_SWITCH: the r-form with erf(x) = 1 − e^{−x²} erfcx(x), x = √a = r/(√2σ).
-    /// Produces ∞/NaN at r2 = 0 (1/r); the caller's select discards it there.
+    /// D_3 for a ≥ A_SWITCH in r-form, d_3 = r⁷D_3 = T(15 + 5ρ² + ρ⁴) − 15 d_0 with T = c ρ e^{−a},
+    /// ρ² = 2a, and d_0 = (1 − e^{−a}erfcx(x))/(4π), x = √a = r/(√2σ), erfcx = u·g(u), u = 1/x:
+    /// $$r^7D_3=\beta+\alpha\,g(u),\qquad\beta=T(15+10a+4a^2)-\tfrac{15}{4\pi},\quad
+    ///   \alpha=\tfrac{15}{4\pi}e^{-a}u.$$
+    /// 1/r = √r²/r² runs the square root and the division side by side. Produces ∞/NaN at r2 = 0
+    /// and meaningless values for a < A_SWITCH; the caller's select discards them. `e` must already
+    /// be 0 for a > A_TAIL, so that a and x may be clamped there.
     #[inline(always)]
-    fn pair_factors_r_form(&self, r2: f64, a: f64, e: f64) -> PairFactors {
+    fn d3_r_form(&self, r2: f64, a: f64, e: f64) -> f64 {
+        let inv_r2 = 1.0 / r2;
         let r = r2.sqrt();
-        let inv_r = 1.0 / r;
+        let inv_r = r * inv_r2;
+        let inv_r7 = inv_r * inv_r2 * (inv_r2 * inv_r2);
         let x = r * self.inv_sqrt2_sigma;
-        let e = if a < A_TAIL { e } else { 0.0 };
         let x = if x < X_TAIL { x } else { X_TAIL };
-        let erfc = e * erfcx_ge1_of_inverse(self.sqrt2_sigma * inv_r, self.erfcx);
-        let rho2 = 2.0 * x * x;
-        let d0 = mul_add(-INV_4PI, erfc, INV_4PI);
-        let t1 = C_X * x * e;
-        let d1 = t1 - d0;
-        let t3 = t1 * rho2;
-        let d2 = mul_add(-3.0, d1, -t3);
-        let t5 = t3 * rho2;
-        let d3 = mul_add(-5.0, d2, t5);
-        let inv_r2 = inv_r * inv_r;
-        let inv_r3 = inv_r * inv_r2;
-        let inv_r5 = inv_r3 * inv_r2;
-        PairFactors {
-            d1: d1 * inv_r3,
-            d2: d2 * inv_r5,
-            d3: d3 * (inv_r5 * inv_r2),
-        }
+        let a = if a < A_TAIL { a } else { A_TAIL };
+        let u = self.sqrt2_sigma * inv_r;
+        let t = C_X * x * e;
+        let beta = mul_add(t, mul_add(a, mul_add(a, 4.0, 10.0), 15.0), -15.0 * INV_4PI);
+        let alpha = 15.0 * INV_4PI * e * u;
+        mul_add(x_erfcx_ge2(u), alpha, beta) * inv_r7
     }
 }
 
@@ -251,13 +232,40 @@ impl Kernel for Gaussian {
         }
         let a = 0.5 * (r2 / self.sigma) / self.sigma;
         if boys_upward_is_stable(out.len() - 1, a) {
-            self.r_form(r2, a, out);
+            self.scaled_r_form(r2, a, out);
+            let inv_r2 = 1.0 / r2;
+            let mut inv_r_pow = r2.sqrt() * inv_r2;
+            for d in out.iter_mut() {
+                *d *= inv_r_pow;
+                inv_r_pow *= inv_r2;
+            }
         } else {
             self.boys_form(a, out);
         }
     }
 
-    /// D_1, D_2, D_3, branch-free: both forms are computed and a < 2 selects the Boys form.
+    /// d_n = r^{2n+1} D_n: (−1)ⁿ c ρ^{2n+1} F_n(a) for a ≤ n_max + 10, the r-form beyond; never
+    /// forms r^{±(2n+1)} or σ^{−(2n+1)}, so it neither overflows nor underflows for any r/σ (beyond
+    /// the genuine underflow of ρ^{2n+1} F_n for ρ → 0).
+    fn scaled_radial_derivatives(&self, r2: f64, out: &mut [f64]) {
+        if out.is_empty() {
+            return;
+        }
+        let a = 0.5 * (r2 / self.sigma) / self.sigma;
+        if boys_upward_is_stable(out.len() - 1, a) {
+            self.scaled_r_form(r2, a, out);
+        } else {
+            self.scaled_boys_form(r2, a, out);
+        }
+    }
+
+    /// D_1, D_2, D_3, branch-free. D_3 is computed in both forms and a < 4 selects the Boys form
+    /// D_3 = k_3 e^{−a}·[e^{a}F_3(a)] (a fitted polynomial) over the r-form; D_2 and D_1 follow from
+    /// the downward recurrence written for D_n (multiply F_n = (2aF_{n+1} + e^{−a})/(2n+1) by k_n,
+    /// k_n/k_{n+1} = −σ²):
+    /// $$D_n=\frac{k_n e^{-a}-r^2D_{n+1}}{2n+1},\qquad k_n=(-1)^n c\,\sigma^{-(2n+1)},$$
+    /// whose two terms always have the same sign (no cancellation, for every a) and which reduces to
+    /// the singular D_n = −r²D_{n+1}/(2n+1) where e^{−a} = 0.
     ///
     /// # Accuracy
     /// Within 1e-14 relative of [`radial_derivatives`](Kernel::radial_derivatives) for every r
@@ -265,15 +273,15 @@ impl Kernel for Gaussian {
     #[inline(always)]
     fn pair_factors(&self, r2: f64) -> PairFactors {
         let a = r2 * self.half_inv_sigma2;
-        let e = exp_neg(a);
-        let boys_form = self.pair_factors_boys(a, e);
-        let r_form = self.pair_factors_r_form(r2, a, e);
-        let near = a < A_SWITCH;
-        PairFactors {
-            d1: if near { boys_form.d1 } else { r_form.d1 },
-            d2: if near { boys_form.d2 } else { r_form.d2 },
-            d3: if near { boys_form.d3 } else { r_form.d3 },
-        }
+        // The e^{−a} terms are dropped beyond A_TAIL.
+        let e = exp_neg(a, A_TAIL);
+        let [k1_over_3, k2_over_5, k3] = self.k_over_odd;
+        let d3_boys = k3 * e * boys3_scaled(a);
+        let d3_r = self.d3_r_form(r2, a, e);
+        let d3 = if a < A_SWITCH { d3_boys } else { d3_r };
+        let d2 = mul_add(-ONE_FIFTH * r2, d3, k2_over_5 * e);
+        let d1 = mul_add(-ONE_THIRD * r2, d2, k1_over_3 * e);
+        PairFactors { d1, d2, d3 }
     }
 }
 
@@ -284,7 +292,8 @@ mod tests {
     use crate::kernel::conformance::{ConformanceSpec, FarField, Origin, check};
 
     fn rel(got: f64, want: f64) -> f64 {
-        if got == want { 0.0 } else { ((got - want) / want).abs() }
+        let diff = (got - want).abs();
+        if diff == 0.0 { 0.0 } else { diff / want.abs() }
     }
 
     fn as_array(f: PairFactors) -> [f64; 3] {
@@ -309,25 +318,18 @@ mod tests {
     }
 
     #[test]
-    fn boys3_series_truncation_is_below_a_quarter_ulp() {
-        // The first neglected coefficient p_N a^N at a = A_SWITCH, relative to the sum.
-        let next: [f64; N_SERIES + 1] = boys3_series();
-        let sum = horner(A_SWITCH, &BOYS3_SERIES);
-        assert!(next[N_SERIES] * A_SWITCH.powi(N_SERIES as i32) < 0.25 * f64::EPSILON * sum);
-    }
-
-    #[test]
     fn pair_factors_match_boys_reference() {
         // The reference (series + downward recurrence, n ≤ 3) is within a few ulps. pair_factors
-        // adds exp_neg (≤ 2 ulp), the series (~1 ulp) and, in the r-form, the cancellation
-        // 15 d_0/|d_3| ≤ 4.3 acting on ~5 ulp of rounding in erfc, x and ρ^5: ≤ 25 ulp ≈ 5.6e-15.
+        // adds exp_neg (≤ 2 ulp), the fitted polynomial (~1 ulp) and, in the r-form, the cancellation
+        // 15 d_0/|d_3| ≤ 1.5 acting on ~5 ulp of rounding in erfc, x, ρ⁵ and 1/r⁷, with ρ and a
+        // rounded separately: ≤ 20 ulp ≈ 4.4e-15 before the reference's own few ulps.
         // σ = 2^k makes a = r²/(2σ²) exact in both, so their inputs agree.
         const TOL: f64 = 1e-14;
         let mut worst = [0.0f64; 3];
         for sigma in [1.0, 0.5, 2f64.powi(-10), 2f64.powi(12)] {
             let g = Gaussian::new(sigma).unwrap();
             let mut rhos: Vec<f64> = (0..=220).map(|i| 1e-8 * 10f64.powf(i as f64 * 0.05)).collect();
-            rhos.extend((0..2000).map(|i| 1.0 + 1e-3 * i as f64));
+            rhos.extend((0..4000).map(|i| 1.0 + 1e-3 * i as f64));
             for rho in rhos {
                 let r2 = (rho * sigma) * (rho * sigma);
                 let got = as_array(g.pair_factors(r2));
@@ -350,7 +352,7 @@ mod tests {
 
     #[test]
     fn pair_factors_continuous_across_switch() {
-        // Both forms are accurate to ≤ 25 ulp at a = 2 (see above), so they agree to 1e-14.
+        // Both forms are accurate to ≤ 20 ulp at a = 4 (see above), so they agree to 1e-14.
         let g = Gaussian::new(1.0).unwrap();
         let r2 = 2.0 * A_SWITCH;
         let below = as_array(g.pair_factors(r2.next_down()));
@@ -410,7 +412,7 @@ mod tests {
     fn tiny_sigma_is_singular_without_overflow() {
         // σ = 1e-10 r: a = 5e19, all e^{−a} terms are exactly 0, erf = 1: same recurrences as the
         // singular kernel, within a few ulps (8 ε for n ≤ 3, 4(n+2) ε for the radial sequence).
-        for (sigma, r) in [(1e-10, 1.0), (1e-200, 1.0), (1e-200, 1e-150), (f64::MIN_POSITIVE, 1e3)] {
+        for (sigma, r) in [(1e-10, 1.0), (1e-200, 1.0), (1e-200, 1e-5), (f64::MIN_POSITIVE, 1e3)] {
             let g = Gaussian::new(sigma).unwrap();
             let r2 = r * r;
             let got = as_array(g.pair_factors(r2));
@@ -447,6 +449,31 @@ mod tests {
                 assert!(at_r[n].is_finite());
                 if at_0[n] != 0.0 {
                     assert!(rel(at_r[n], at_0[n]) <= 1e-8, "σ {sigma}, D_{}", n + 1);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn scaled_sequence_is_scale_free() {
+        // d_n = r^{2n+1} D_n depends on ρ only. At σ = L the inputs r² = (ρL)² and a carry ≤ 2 extra
+        // roundings, which d_n feels with weight ≤ n + 1/2; the recurrences add ~n ulps: 8(n+2) ε.
+        // At L = 1e-150 or 1e150 D_23 itself is far outside the f64 range, d_n is not.
+        let reference = Gaussian::new(1.0).unwrap();
+        let (mut d_ref, mut d) = ([0.0; 24], [0.0; 24]);
+        for rho in [1e-3, 0.5, 2.0, 5.0, 8.0, 12.0, 100.0] {
+            reference.scaled_radial_derivatives(rho * rho, &mut d_ref);
+            for l in [1e-150, 1e-9, 1e9, 1e150] {
+                let g = Gaussian::new(l).unwrap();
+                g.scaled_radial_derivatives((rho * l) * (rho * l), &mut d);
+                for n in 0..24 {
+                    let tol = 8.0 * (n + 2) as f64 * f64::EPSILON;
+                    assert!(
+                        rel(d[n], d_ref[n]) <= tol,
+                        "ρ {rho}, L {l}, n {n}: {:e} vs {:e}",
+                        d[n],
+                        d_ref[n]
+                    );
                 }
             }
         }

@@ -1,5 +1,6 @@
-//! Special functions of the mollified kernels: the Boys function F_n(a), a branch-free e^{−a} and a
-//! branch-free scaled complementary error function erfcx(x) = e^{x²} erfc(x) on x ≥ 1.
+//! Special functions of the Gaussian kernel: the Boys function F_n(a), and branch-free e^{−a},
+//! e^{a}F_3(a) (a ≤ 4) and scaled complementary error function erfcx(x) = e^{x²} erfc(x) (x ≥ 2)
+//! for the pair hot path.
 //!
 //! # Boys function
 //! $$F_n(a)=\int_0^1 t^{2n}e^{-at^2}\,dt,\qquad a\ge 0,$$
@@ -16,16 +17,16 @@
 //! *Molecular Electronic-Structure Theory*, §9.8 (eqs. 9.8.12–9.8.13, 9.8.18).
 //!
 //! # Branch-free helpers for the pair hot path
-//! [`exp_neg`] and [`erfcx_ge1`] contain no branches and no calls, only f64 arithmetic, bit casts and
-//! selects, so that a loop over 8 lanes that calls them vectorises (AVX-512: one zmm per quantity).
+//! [`exp_neg`], [`boys3_scaled`] and [`x_erfcx_ge2`] contain no branches and no calls, only f64
+//! arithmetic, bit casts and selects, so that a loop over 8 lanes that calls them vectorises
+//! (AVX-512: one zmm per quantity).
 //! * e^{−a}: Cody–Waite reduction a = k ln 2 + f, |f| ≤ ln2/2 (Cody & Waite 1980, *Software Manual
 //!   for the Elementary Functions*, ch. 6), Taylor polynomial of e^{−f}, scaling by 2^{−k} built in the
 //!   exponent bits.
-//! * erfcx(x) for x ∈ [1, 7.5]: Chebyshev interpolant in u = 1/x, evaluated by Clenshaw's recurrence
-//!   (Clenshaw 1955, Math. Tables Aids Comput. 9, 118). The coefficients are computed once at run time
-//!   from libm (see [`erfcx_table`]) and passed in by reference.
-
-use std::sync::OnceLock;
+//! * e^{a}F_3(a) on [0, 4] and x·erfcx(x) = x e^{x²} erfc(x) on x ∈ [2, 10] (in u = 1/x): weighted
+//!   minimax polynomials (Lawson 1961; Cody 1969, Math. Comp. 23, 631, for the erfc/erfcx split), each
+//!   fitted to the accuracy its use needs (relative for F_3, absolute in erfc = e^{−x²}erfcx next
+//!   to 1), evaluated by [`polynomial`].
 
 /// √π / 2.
 const SQRT_PI_OVER_2: f64 = 0.886_226_925_452_758;
@@ -57,14 +58,24 @@ pub(crate) fn mul_add(a: f64, b: f64, c: f64) -> f64 {
     }
 }
 
-/// Horner evaluation of Σ_k c_k x^k (all terms written out by the unroller; no branches).
+/// Σ_k c_k x^k (N ≥ 2) as E(x²) + x·O(x²), each half by Horner's rule: two independent chains of
+/// N/2 fused multiply-adds, so half the latency of plain Horner for one more multiplication (the pair
+/// loop is latency-bound). Rounding as Horner's where the terms do not cancel.
 #[inline(always)]
-pub(crate) fn horner<const N: usize>(x: f64, c: &[f64; N]) -> f64 {
-    let mut p = c[N - 1];
-    for k in (0..N - 1).rev() {
-        p = mul_add(p, x, c[k]);
+pub(crate) fn polynomial<const N: usize>(x: f64, c: &[f64; N]) -> f64 {
+    const { assert!(N >= 2) };
+    let x2 = x * x;
+    let n_even = N.div_ceil(2);
+    let n_odd = N / 2;
+    let mut even = c[2 * (n_even - 1)];
+    for k in (0..n_even - 1).rev() {
+        even = mul_add(even, x2, c[2 * k]);
     }
-    p
+    let mut odd = c[2 * n_odd - 1];
+    for k in (0..n_odd - 1).rev() {
+        odd = mul_add(odd, x2, c[2 * k + 1]);
+    }
+    mul_add(odd, x, even)
 }
 
 /// Whether the upward Boys recurrence is accurate for orders 0..=n_max at `a` (see the module doc).
@@ -136,10 +147,10 @@ const LOG2_E: f64 = std::f64::consts::LOG2_E;
 const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
 
 /// High part of ln 2 (fdlibm's `ln2HI`): 32 significant bits, so k·LN2_HI is exact for |k| < 2²¹.
-const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
+const LN2_HI: f64 = 0.693_147_180_369_123_8;
 
 /// ln 2 − LN2_HI (fdlibm's `ln2LO`).
-const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
 
 /// 1022 ln 2 = −ln(f64::MIN_POSITIVE): beyond it e^{−a} is subnormal and [`exp_neg`] returns 0.
 pub(crate) const EXP_NEG_MAX: f64 = 708.396_418_532_264_1;
@@ -151,171 +162,127 @@ const EXP_BIAS_BITS: u64 = 1023 << 52;
 /// (ln2/2)¹⁴/14! = 4.1e-18 is 0.05 ulp of e^{−f} ≥ 0.707, while degree 12 would leave 1.5 ulp.
 const EXP_DEGREE: usize = 13;
 
-/// Taylor coefficients 1/j!, j = 0..=EXP_DEGREE (each correctly rounded: j! is exact in f64).
-const EXP_TAYLOR: [f64; EXP_DEGREE + 1] = inverse_factorials();
+/// Coefficients 1/j!, j = 2..=EXP_DEGREE, of R(x) = (e^x − 1 − x)/x² (each correctly rounded: j! is
+/// exact in f64).
+const EXP_TAYLOR_TAIL: [f64; EXP_DEGREE - 1] = inverse_factorials_from_2();
 
-const fn inverse_factorials<const N: usize>() -> [f64; N] {
+const fn inverse_factorials_from_2<const N: usize>() -> [f64; N] {
     let mut c = [0.0; N];
-    let mut factorial = 1.0;
+    let mut factorial = 2.0;
     let mut j = 0;
     while j < N {
-        if j > 0 {
-            factorial *= j as f64;
-        }
         c[j] = 1.0 / factorial;
+        factorial *= (j + 3) as f64;
         j += 1;
     }
     c
 }
 
-/// e^{−a} for a ≥ 0, branch-free: with k = round(a log₂e) and f = a − k ln 2 (|f| ≤ ln2/2),
-/// $$e^{-a}=2^{-k}\,e^{-f},\qquad e^{-f}\approx\sum_{j=0}^{13}\frac{(-f)^j}{j!}.$$
+/// e^{−a} for 0 ≤ a ≤ `a_max`, and 0 beyond, branch-free (`a_max` ≤ 1022 ln 2): with
+/// k = round(a log₂e), f = a − k ln 2 (|f| ≤ ln2/2) and x = −f,
+/// $$e^{-a}=2^{-k}\,e^{x},\qquad e^{x}\approx1+\big(x+x^2R(x)\big),\quad
+///   R(x)=\sum_{j=2}^{13}\frac{x^{j-2}}{j!}.$$
 ///
 /// # Numerics
-/// k·LN2_HI is exact and a − k·LN2_HI is exact (Sterbenz), so f carries one rounding; 2^{−k} is built
-/// in the exponent bits from the integer left in the low bits of a·log₂e + 1.5·2⁵². Returns 0 for
-/// a > 1022 ln 2 ≈ 708.4, where e^{−a} would be subnormal: relative to anything the kernels add it to,
-/// such a value is negligible, and subnormal operands would stall the vector units (microcode assists).
+/// k·LN2_HI is exact and a − k·LN2_HI is exact (Sterbenz), so f carries one rounding; R's rounding
+/// enters scaled by x² ≤ 0.12 and the 1 is added last, so e^{x} is within ~0.8 ulp. 2^{−k} is built
+/// in the exponent bits from the integer left in the low bits of a·log₂e + 1.5·2⁵². Beyond
+/// 1022 ln 2 ≈ 708.4 ([`EXP_NEG_MAX`]) e^{−a} would be subnormal: relative to anything the kernels add
+/// it to, such a value is negligible, and subnormal operands would stall the vector units (microcode
+/// assists), hence the cut, which callers may put lower where the terms it multiplies are negligible
+/// earlier (one select serves both purposes).
 ///
 /// # Accuracy
-/// ≤ 2 ulp against a correctly rounded e^{−a} on [0, 708.39] (tested densely against `libm::exp`).
+/// ≤ 2 ulp against a correctly rounded e^{−a} on [0, a_max] (tested densely against `libm::exp`).
 #[inline(always)]
-pub(crate) fn exp_neg(a: f64) -> f64 {
+pub(crate) fn exp_neg(a: f64, a_max: f64) -> f64 {
+    debug_assert!(a_max <= EXP_NEG_MAX, "exp_neg: a_max = {a_max} > 1022 ln 2");
     let t = mul_add(a, LOG2_E, ROUND_MAGIC);
     let k = t - ROUND_MAGIC;
-    let f = mul_add(-k, LN2_LO, mul_add(-k, LN2_HI, a));
-    let p = horner(-f, &EXP_TAYLOR);
+    let x = mul_add(k, LN2_LO, mul_add(k, LN2_HI, -a));
+    let p = 1.0 + mul_add(x * x, polynomial(x, &EXP_TAYLOR_TAIL), x);
     let k_bits = t.to_bits().wrapping_sub(ROUND_MAGIC.to_bits());
-    let two_pow_minus_k = f64::from_bits(EXP_BIAS_BITS.wrapping_sub(k_bits << 52));
-    let y = p * two_pow_minus_k;
-    if a <= EXP_NEG_MAX { y } else { 0.0 }
+    let y = p * f64::from_bits(EXP_BIAS_BITS.wrapping_sub(k_bits << 52));
+    if a <= a_max { y } else { 0.0 }
 }
 
-/// Upper end of the erfcx interpolation interval: erfc(7.5) = 2.7e-26, so beyond it the clamped
-/// value, once multiplied by e^{−x²} ≤ 3.6e-25, is a negligible absolute error.
-pub(crate) const ERFCX_X_MAX: f64 = 7.5;
+/// Upper end a = 4 of the interval on which [`boys3_scaled`] is fitted.
+pub(crate) const BOYS3_FIT_A_MAX: f64 = 4.0;
 
-/// Degree D of the Chebyshev interpolant of g(u) = x erfcx(x), x = 1/u ∈ [1, 7.5]. g lies in
-/// [0.4276, 0.5594], so absolute and relative errors are alike (erfcx itself falls to 0.075, which
-/// would magnify the coefficients' rounding sixfold). The Chebyshev tail Σ_{k>D}|c_k|/min g is 1.5e-14
-/// at D = 21, 1.0e-16 at D = 24 and 2.9e-17 at D = 26 (mpmath, 40 digits): D = 26 leaves only rounding.
-pub(crate) const ERFCX_DEGREE: usize = 26;
+/// Coefficients of e^{a}F_3(a) ≈ Σ_k p_k a^k on a ∈ [0, 4]: weighted minimax fit of relative error
+/// (Lawson's iteratively reweighted least squares on 150 Chebyshev points, mpmath at 50 digits), with
+/// the degree chosen as the smallest reaching 1e-17. Max relative error 6.6e-18 before and 6.8e-17 after
+/// rounding the coefficients to f64 (the rounding of p_0 ≈ 1/7). The Taylor series
+/// Σ_k (2a)^k/(7·9·…·(2k+7)) needs 29 terms for the same accuracy at a = 4.
+const BOYS3_FIT: [f64; 17] = [
+    0.14285714285714285,
+    0.031746031746031605,
+    0.005772005772009346,
+    0.0008880008879656301,
+    0.00011840011858230456,
+    1.3929425125561095e-5,
+    1.4662565010719293e-6,
+    1.3964171392683257e-7,
+    1.214457776872635e-8,
+    9.70187174205025e-10,
+    7.264202426230737e-11,
+    4.6837769455152896e-12,
+    4.0386973077904486e-13,
+    1.2630574598960594e-15,
+    3.8376482374835454e-15,
+    -2.033733856720261e-16,
+    1.6589636182040123e-17,
+];
 
-/// Chebyshev coefficients of g(u) = erfcx(1/u)/u in t = (2u − u_lo − u_hi)/(u_hi − u_lo),
-/// u ∈ [1/7.5, 1]; entry 0 holds c_0/2 so that g = Σ_k table[k] T_k(t).
-pub(crate) type ErfcxTable = [f64; ERFCX_DEGREE + 1];
-
-/// u = 1/x at the upper end of the x interval.
-const ERFCX_U_LO: f64 = 1.0 / ERFCX_X_MAX;
-
-/// u = 1/x at x = 1.
-const ERFCX_U_HI: f64 = 1.0;
-
-/// 2t = u·ERFCX_2T_SCALE + ERFCX_2T_SHIFT maps u ∈ [u_lo, u_hi] onto 2t ∈ [−2, 2].
-const ERFCX_2T_SCALE: f64 = 4.0 / (ERFCX_U_HI - ERFCX_U_LO);
-
-/// See [`ERFCX_2T_SCALE`].
-const ERFCX_2T_SHIFT: f64 = -2.0 * (ERFCX_U_HI + ERFCX_U_LO) / (ERFCX_U_HI - ERFCX_U_LO);
-
-/// Number M of Chebyshev nodes used to compute the coefficients: the M-point discrete cosine
-/// transform gives the first D + 1 Chebyshev series coefficients up to aliasing by c_{M−k} < 1e-25.
-const ERFCX_NODES: usize = 64;
-
-/// The erfcx Chebyshev table, computed on first use (64 libm erfc/exp pairs) and then shared.
-pub(crate) fn erfcx_table() -> &'static ErfcxTable {
-    static TABLE: OnceLock<ErfcxTable> = OnceLock::new();
-    TABLE.get_or_init(erfcx_chebyshev_coefficients)
-}
-
-/// c_k = (2/M) Σ_j g(u_j) cos(kθ_j), θ_j = π(2j + 1)/(2M), u_j = u_mid + u_half cos θ_j. The sums
-/// are compensated and the cosines exact to ½ ulp (see [`cos_pi_ratio`]), so the coefficients carry
-/// only the averaged ~1-ulp errors of the libm values (≈ 1e-17).
-fn erfcx_chebyshev_coefficients() -> ErfcxTable {
-    let u_mid = 0.5 * (ERFCX_U_HI + ERFCX_U_LO);
-    let u_half = 0.5 * (ERFCX_U_HI - ERFCX_U_LO);
-    let m = 2 * ERFCX_NODES;
-    let g: [f64; ERFCX_NODES] = std::array::from_fn(|j| {
-        let x = 1.0 / (u_mid + u_half * cos_pi_ratio(2 * j + 1, m));
-        x * erfcx_reference(x)
-    });
-    let mut c = [0.0; ERFCX_DEGREE + 1];
-    for (k, ck) in c.iter_mut().enumerate() {
-        let terms = g
-            .iter()
-            .enumerate()
-            .map(|(j, gj)| gj * cos_pi_ratio(k * (2 * j + 1), m));
-        *ck = 2.0 * compensated_sum(terms) / ERFCX_NODES as f64;
-    }
-    c[0] *= 0.5;
-    c
-}
-
-/// cos(π p/q) with the argument reduced exactly (in integers) to [0, π/4] before the libm call, so
-/// that the result is within about ½ ulp.
-fn cos_pi_ratio(p: usize, q: usize) -> f64 {
-    let p = p % (2 * q);
-    let p = if p > q { 2 * q - p } else { p };
-    let (p, sign) = if 2 * p > q { (q - p, -1.0) } else { (p, 1.0) };
-    let angle = |p: usize| std::f64::consts::PI * p as f64 / q as f64;
-    sign * if 4 * p > q {
-        libm::sin(angle(q - 2 * p) / 2.0)
-    } else {
-        libm::cos(angle(p))
-    }
-}
-
-/// Neumaier's compensated sum (Neumaier 1974, ZAMM 54, 39).
-fn compensated_sum(terms: impl Iterator<Item = f64>) -> f64 {
-    let (mut sum, mut compensation) = (0.0f64, 0.0f64);
-    for t in terms {
-        let s = sum + t;
-        compensation += if sum.abs() >= t.abs() {
-            (sum - s) + t
-        } else {
-            (t - s) + sum
-        };
-        sum = s;
-    }
-    sum + compensation
-}
-
-/// erfc(x)·e^{x²} from libm for x ≤ 7.5 (scalar reference): x² = hi + lo exactly (fma), and
-/// e^{x²} = e^{hi}(1 + lo), so the rounding of x² (up to 3.5e-15 absolute at x = 7.5) does not enter.
-pub(crate) fn erfcx_reference(x: f64) -> f64 {
-    let hi = x * x;
-    let lo = libm::fma(x, x, -hi);
-    libm::erfc(x) * libm::exp(hi) * (1.0 + lo)
-}
-
-/// erfcx(x) = e^{x²} erfc(x) for x ≥ 1, branch-free; x is clamped to 7.5 (see [`ERFCX_X_MAX`]).
+/// e^{a}F_3(a) for a ∈ [0, 4], branch-free (one polynomial, all coefficients but one positive: no
+/// cancellation). Outside [0, 4] the value is meaningless; callers select it away.
 ///
 /// # Accuracy
-/// A few ulps on [1, 7.5] (tested against [`erfcx_reference`]).
+/// ≤ 1 ulp from the fit plus ~1 ulp of rounding (tested against [`boys`]).
 #[inline(always)]
-#[allow(
-    dead_code,
-    reason = "the x-form of the helper; the Gaussian hot path already has 1/x"
-)]
-pub(crate) fn erfcx_ge1(x: f64, table: &ErfcxTable) -> f64 {
-    erfcx_ge1_of_inverse(1.0 / x, table)
+pub(crate) fn boys3_scaled(a: f64) -> f64 {
+    polynomial(a, &BOYS3_FIT)
 }
 
-/// erfcx(1/u) for u = 1/x ∈ (0, 1] (x ≥ 1), branch-free: u·g(u) with g = Σ_k c_k T_k(t) by Clenshaw's
-/// recurrence b_k = c_k + 2t b_{k+1} − b_{k+2}, g = c_0 + t b_1 − b_2. Taking u spares a division where
-/// the caller already has 1/x. u is clamped to [1/7.5, 1].
+/// The interval x ∈ [2, 10] (u = 1/x ∈ [0.1, 0.5]) on which [`x_erfcx_ge2`] is fitted.
+pub(crate) const ERFCX_FIT_X_MIN: f64 = 2.0;
+
+/// See [`ERFCX_FIT_X_MIN`]. Beyond x = 10, erfc(x) < 2.1e-45.
+pub(crate) const ERFCX_FIT_X_MAX: f64 = 10.0;
+
+/// u = 1/x at x = 2: the fit is a polynomial in s = u − 1/2, expanded about the end where accuracy
+/// matters most.
+const ERFCX_FIT_U_HI: f64 = 0.5;
+
+/// Coefficients of x·erfcx(x) ≈ Σ_k g_k (u − 1/2)^k, u = 1/x ∈ [0.1, 0.5]: minimax fit (Lawson's
+/// iteratively reweighted least squares on 200 Chebyshev points in u, mpmath at 50 digits) of the
+/// *absolute error of erfc*, i.e. with weight e^{−x²}u, the degree chosen as the smallest reaching
+/// 1e-17. Max |e^{−x²}u·p(u) − erfc(x)| = 5.0e-18 with the f64 coefficients. A uniformly accurate
+/// Chebyshev interpolant of erfcx on the same interval would need degree ≳ 30: accuracy is spent only
+/// where erfc is not negligible next to 1.
+const ERFCX_FIT: [f64; 11] = [
+    0.510791352621011,
+    -0.16721101041495023,
+    -0.03663328574551659,
+    0.11896262719662273,
+    -0.10875474129813878,
+    0.04246334323860402,
+    0.03997720599375983,
+    -0.11093049239340393,
+    0.07953352033773238,
+    -0.24910367508332637,
+    -0.321290640484961,
+];
+
+/// x·erfcx(x) = x e^{x²} erfc(x) from u = 1/x, for x ∈ [2, 10], branch-free, to the accuracy that
+/// erfc(x) = e^{−x²}·u·[x erfcx(x)] needs next to 1:
+/// $$\big|e^{-x^2}\,u\,\mathrm{x\_erfcx\_ge2}(u)-\operatorname{erfc}(x)\big|\le 10^{-17}$$
+/// (relative error ≤ 2e-15 at x = 2, growing as erfc decays). Taking u spares a division where the
+/// caller already has 1/x, and leaving the factor u to the caller shortens its dependency chain.
+/// Outside the interval the value is meaningless; callers select it away.
 #[inline(always)]
-pub(crate) fn erfcx_ge1_of_inverse(u: f64, table: &ErfcxTable) -> f64 {
-    let u = if u > ERFCX_U_LO { u } else { ERFCX_U_LO };
-    let u = if u < ERFCX_U_HI { u } else { ERFCX_U_HI };
-    let two_t = mul_add(u, ERFCX_2T_SCALE, ERFCX_2T_SHIFT);
-    let mut b1 = 0.0;
-    let mut b2 = 0.0;
-    for k in (1..=ERFCX_DEGREE).rev() {
-        let b0 = mul_add(two_t, b1, table[k] - b2);
-        b2 = b1;
-        b1 = b0;
-    }
-    u * mul_add(0.5 * two_t, b1, table[0] - b2)
+pub(crate) fn x_erfcx_ge2(u: f64) -> f64 {
+    polynomial(u - ERFCX_FIT_U_HI, &ERFCX_FIT)
 }
 
 #[cfg(test)]
@@ -426,63 +393,72 @@ mod tests {
 
     #[test]
     fn exp_neg_matches_libm() {
-        // The polynomial leaves 0.05 ulp, the Horner sum and the reduction ≲ 1 ulp, and libm's exp is
+        // The polynomial leaves 0.05 ulp, its rounding and the reduction ≲ 1 ulp, and libm's exp is
         // itself < 1 ulp from the correctly rounded value: ≤ 2 ulp apart (the contract), tested at
         // 2·10⁶ points covering [0, 1022 ln 2] including the k-boundaries a = (k + ½) ln 2.
         let mut worst = 0;
         let n = 2_000_000;
         for i in 0..=n {
             let a = EXP_NEG_MAX * i as f64 / n as f64;
-            worst = worst.max(ulps(exp_neg(a), libm::exp(-a)));
+            worst = worst.max(ulps(exp_neg(a, EXP_NEG_MAX), libm::exp(-a)));
         }
         for k in 0..1022 {
             let a = (k as f64 + 0.5) * std::f64::consts::LN_2;
             for a in [a, a.next_up(), a.next_down()] {
-                worst = worst.max(ulps(exp_neg(a), libm::exp(-a)));
+                worst = worst.max(ulps(exp_neg(a, EXP_NEG_MAX), libm::exp(-a)));
             }
         }
         assert!(worst <= 2, "exp_neg differs from libm by {worst} ulp");
         // Exact at 0; zero (not subnormal garbage) beyond 1022 ln 2, and for +∞.
-        assert_eq!(exp_neg(0.0).to_bits(), 1f64.to_bits());
+        assert_eq!(exp_neg(0.0, EXP_NEG_MAX).to_bits(), 1f64.to_bits());
         for a in [EXP_NEG_MAX.next_up(), 709.0, 745.2, 1e10, 1e300, f64::INFINITY] {
-            assert_eq!(exp_neg(a).to_bits(), 0f64.to_bits(), "a = {a}");
+            assert_eq!(exp_neg(a, EXP_NEG_MAX).to_bits(), 0f64.to_bits(), "a = {a}");
         }
     }
 
+    /// erfc(x)·e^{x²} from libm (scalar reference): x² = hi + lo exactly (fma), and
+    /// e^{x²} = e^{hi}(1 + lo), so the rounding of x² (up to 3.5e-15 absolute at x = 7.5) does not
+    /// enter; libm's erfc and exp are within ~1 ulp.
+    fn erfcx_reference(x: f64) -> f64 {
+        let hi = x * x;
+        let lo = libm::fma(x, x, -hi);
+        libm::erfc(x) * libm::exp(hi) * (1.0 + lo)
+    }
+
     #[test]
-    fn erfcx_matches_libm_reference() {
-        // Chebyshev truncation ≤ 1.3e-17·erfcx(7.5)/erfcx, Clenshaw rounding ~ 2–4 ulp (the b_k are of
-        // the size of the function), reference ~ 2 ulp: 2e-15 ≈ 9 ε bounds the sum.
-        const TOL: f64 = 2e-15;
-        let table = erfcx_table();
+    fn x_erfcx_ge2_gives_erfc_to_1e_17() {
+        // The fit leaves 5.0e-18 (mpmath); Horner rounding ≲ 1 ulp of e^{−x²}u·p ≤ erfc(2) = 4.7e-3,
+        // i.e. ≤ 1e-18; libm's erfc is within an ulp (≤ 1e-18 here): 1e-17 bounds the sum.
         let mut worst: f64 = 0.0;
         let n = 200_000;
         for i in 0..=n {
-            let x = 1.0 + (ERFCX_X_MAX - 1.0) * i as f64 / n as f64;
-            let e = rel_err(erfcx_ge1(x, table), erfcx_reference(x));
-            worst = worst.max(e);
+            let x = ERFCX_FIT_X_MIN + (ERFCX_FIT_X_MAX - ERFCX_FIT_X_MIN) * i as f64 / n as f64;
+            let u = 1.0 / x;
+            let erfc = libm::exp(-x * x) * u * x_erfcx_ge2(u);
+            worst = worst.max((erfc - libm::erfc(x)).abs());
         }
-        if std::env::var("ERFCX_DUMP").is_ok() {
-            for c in table.iter() {
-                eprintln!("C {c:.17e}");
-            }
-            for i in 0..=200 {
-                let x = 1.0 + (ERFCX_X_MAX - 1.0) * i as f64 / 200.0;
-                eprintln!("{x:.17e} {:.17e} {:.17e}", erfcx_ge1(x, table), erfcx_reference(x));
-            }
+        assert!(worst <= 1e-17, "erfc absolute error {worst:e}");
+        // Where erfc matters most (x = 2…3) it is also accurate in relative terms.
+        for i in 0..=1000 {
+            let x = 2.0 + i as f64 / 1000.0;
+            let e = rel_err(x_erfcx_ge2(1.0 / x), x * erfcx_reference(x));
+            assert!(e <= 2e-15 * libm::exp(x * x - 4.0), "x {x}: {e:e}");
         }
-        assert!(worst <= TOL, "erfcx max relative error {worst:e}");
-        // Beyond 7.5 the value is clamped: e^{−x²}·(error) stays below 1e-25 absolute.
-        let x = 9.0;
-        let err = (erfcx_ge1(x, table) - erfcx_reference(x)).abs() * libm::exp(-x * x);
-        assert!(err < 1e-25);
     }
 
     #[test]
-    fn erfcx_reference_is_consistent_with_erf() {
-        // erfc = 1 − erf where erfc is not small (x = 1: erfc = 0.157, both libm values ~1 ulp).
-        let x = 1.0;
-        let via_erf = (1.0 - libm::erf(x)) * libm::exp(x * x);
-        assert!(rel_err(erfcx_reference(x), via_erf) <= 4.0 * f64::EPSILON / 0.157);
+    fn boys3_scaled_matches_boys() {
+        // Fit ≤ 0.6 ulp and Horner ~1 ulp (1.1e-16 against mpmath), times libm's exp (≤ 1 ulp). The
+        // reference series' k-th term carries 2k roundings and at a ≤ 4 the terms k ≤ 6 dominate:
+        // ≤ 6 ε, plus its e^{−a} and sum (6.4e-16 against mpmath): 10 ε bounds both.
+        let mut f = [0.0; 4];
+        let mut worst: f64 = 0.0;
+        for i in 0..=4000 {
+            let a = BOYS3_FIT_A_MAX * i as f64 / 4000.0;
+            boys(3, a, &mut f);
+            let e = rel_err(libm::exp(-a) * boys3_scaled(a), f[3]);
+            worst = worst.max(e);
+        }
+        assert!(worst <= 10.0 * f64::EPSILON, "{worst:e}");
     }
 }
