@@ -104,7 +104,7 @@ impl SourceSoa {
 pub struct PointField {
     /// Velocity.
     pub u: [f64; 3],
-    /// Gradient, row-major: g[3 i + j] = ∂u_i/∂x_j.
+    /// Gradient, row-major: g\[3 i + j\] = ∂u_i/∂x_j.
     pub g: [f64; 9],
 }
 

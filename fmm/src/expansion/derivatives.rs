@@ -2,18 +2,18 @@
 //! derivative sequence D_n (DESIGN §4.2–4.3).
 //!
 //! With f_n(x) = D_n(|x|) and ∂_i f_n = x_i f_{n+1}, the Leibniz rule gives the recurrence
-//!   A_n[k] = x_i A_{n+1}[k − e_i] + (k_i − 1) A_{n+1}[k − 2e_i],   A_n[0] = D_n,
-//! where A_n[k] = ∂^k f_n and i is any direction with k_i ≥ 1. ∂^k G = A_0[k] needs A_n[k] for
+//!   A_n\[k\] = x_i A_{n+1}[k − e_i] + (k_i − 1) A_{n+1}[k − 2e_i],   A_n\[0\] = D_n,
+//! where A_n\[k\] = ∂^k f_n and i is any direction with k_i ≥ 1. ∂^k G = A_0\[k\] needs A_n\[k\] for
 //! |k| ≤ p − n only, C(p+4, 4) operations in all. It agrees with the closed (Hermite-type) form
 //!   ∂^k G(x) = Σ_{j : 2j ≤ k} k! / ((k−2j)! j! 2^|j|) x^(k−2j) D_{|k|−|j|}(|x|),
 //! which the tests check, together with finite differences.
 //!
 //! # Scaling
 //! D_n ∝ r^−(2n+1) leaves the f64 range at high n on tiny or huge length scales, so the recurrence
-//! runs on the dimensionless Â_n[k] = r^(2n+|k|+1) A_n[k]:
-//!   Â_n[k] = n̂_i Â_{n+1}[k − e_i] + (k_i − 1) Â_{n+1}[k − 2e_i],   Â_n[0] = d_n = r^(2n+1) D_n,
+//! runs on the dimensionless Â_n\[k\] = r^(2n+|k|+1) A_n\[k\]:
+//!   Â_n\[k\] = n̂_i Â_{n+1}[k − e_i] + (k_i − 1) Â_{n+1}[k − 2e_i],   Â_n\[0\] = d_n = r^(2n+1) D_n,
 //! with n̂ = R/r, and the result is returned in units of a length ℓ (the tree's size):
-//!   T_k = ℓ^|k| ∂^k G(R) = Â_0[k] (ℓ/r)^(|k|+1) / ℓ.
+//!   T_k = ℓ^|k| ∂^k G(R) = Â_0\[k\] (ℓ/r)^(|k|+1) / ℓ.
 
 use super::multi_index::{MultiIndexTable, n_coefficients};
 use crate::kernel::Kernel;
@@ -26,7 +26,7 @@ pub struct TensorScratch {
     radial: Vec<f64>,
 }
 
-/// Writes T[idx(k)] = ∂^k G(R) for every |k| ≤ p into `out` (length ≥ n_coefficients(p)).
+/// Writes T\[idx(k)\] = ∂^k G(R) for every |k| ≤ p into `out` (length ≥ n_coefficients(p)).
 pub fn derivative_tensor_into<K: Kernel>(
     kernel: &K,
     table: &MultiIndexTable,
@@ -37,7 +37,7 @@ pub fn derivative_tensor_into<K: Kernel>(
     scaled_derivative_tensor_into(kernel, table, r, 1.0, scratch, out);
 }
 
-/// Writes T[idx(k)] = ℓ^|k| ∂^k G(R) for every |k| ≤ p into `out`, with `length` = ℓ > 0 (see the
+/// Writes T\[idx(k)\] = ℓ^|k| ∂^k G(R) for every |k| ≤ p into `out`, with `length` = ℓ > 0 (see the
 /// module doc: no overflow or underflow for any r/ℓ the tree can produce). Requires |R| > 0.
 pub fn scaled_derivative_tensor_into<K: Kernel>(
     kernel: &K,

@@ -11,9 +11,9 @@
 //! * multipole about c: M̃_m = (−1)^|m| Σ_p q_p (x_p − c)^m / m!, so Φ(x) = Σ_m M̃_m ∂^m G(x − c);
 //! * local about c:    L̃_k = ∂^k Φ(c), so Φ(c + y) = Σ_k L̃_k y^k / k!.
 //!
-//! With these, M2M is out[a+b] += in[a]·(c_parent − c_child)^b/b!, M2L is
-//! out[a] += T[a+b]·in[b] with T = ∂^(a+b) G(c_t − c_s) truncated at |a| + |b| ≤ p, L2L is
-//! out[a] += in[a+b]·(c_child − c_parent)^b/b!, and L2P is L2L onto a point, kept to |a| ≤ 2.
+//! With these, M2M is out\[a+b\] += in\[a\]·(c_parent − c_child)^b/b!, M2L is
+//! out\[a\] += T\[a+b\]·in\[b\] with T = ∂^(a+b) G(c_t − c_s) truncated at |a| + |b| ≤ p, L2L is
+//! out\[a\] += in\[a+b\]·(c_child − c_parent)^b/b!, and L2P is L2L onto a point, kept to |a| ≤ 2.
 
 pub mod derivatives;
 pub mod multi_index;

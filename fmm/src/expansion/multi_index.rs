@@ -5,7 +5,7 @@
 pub const NONE: u32 = u32::MAX;
 
 /// One step of the recurrences over k (|k| ≥ 1), with i = `dir`:
-/// value[k] = f(value[k − e_i]) + (k_i − 1)·g(value[k − 2e_i]). A missing k − 2e_i points at entry 0
+/// value\[k\] = f(value\[k − e_i\]) + (k_i − 1)·g(value\[k − 2e_i\]). A missing k − 2e_i points at entry 0
 /// with a zero coefficient, so the inner loops need no branch.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Step {

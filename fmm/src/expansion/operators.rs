@@ -45,7 +45,7 @@ pub fn p2m(table: &MultiIndexTable, d: [f64; 3], q: &ParticleStrength, mono: &mu
 
 /// Adds the child multipole `child` (about c_child) to `parent` (about c_parent).
 ///
-/// M̃_parent[a + b] += M̃_child[a] · w[b], w[b] = (c_parent − c_child)^b / b!.
+/// M̃_parent\[a + b\] += M̃_child\[a\] · w\[b\], w\[b\] = (c_parent − c_child)^b / b!.
 pub fn m2m(table: &MultiIndexTable, shift: [f64; 3], child: &[Coef], mono: &mut [f64], parent: &mut [Coef]) {
     table.scaled_monomials_into(shift, table.order(), mono);
     for (a, ca) in child[..table.len()].iter().enumerate() {
@@ -64,7 +64,7 @@ pub fn m2m(table: &MultiIndexTable, shift: [f64; 3], child: &[Coef], mono: &mut 
 
 /// Adds the field of multipole `m` to local `l` given the derivative tensor T = ∂^k G(c_t − c_s).
 ///
-/// L̃[a] += Σ_{|b| ≤ p − |a|} T[a + b] · M̃[b].
+/// L̃\[a\] += Σ_{|b| ≤ p − |a|} T\[a + b\] · M̃\[b\].
 #[inline]
 pub fn m2l(table: &MultiIndexTable, t: &[f64], m: &[Coef], l: &mut [Coef]) {
     for (a, la) in l[..table.len()].iter_mut().enumerate() {
@@ -77,7 +77,7 @@ pub fn m2l(table: &MultiIndexTable, t: &[f64], m: &[Coef], l: &mut [Coef]) {
 
 /// Adds the parent local `parent` (about c_parent) re-expanded about c_child to `child`.
 ///
-/// L̃_child[a] += Σ_b L̃_parent[a + b] · w[b], w[b] = (c_child − c_parent)^b / b!.
+/// L̃_child\[a\] += Σ_b L̃_parent\[a + b\] · w\[b\], w\[b\] = (c_child − c_parent)^b / b!.
 pub fn l2l(table: &MultiIndexTable, shift: [f64; 3], parent: &[Coef], mono: &mut [f64], child: &mut [Coef]) {
     table.scaled_monomials_into(shift, table.order(), mono);
     for (a, ca) in child[..table.len()].iter_mut().enumerate() {
@@ -99,7 +99,7 @@ pub struct PointDerivatives {
 
 /// Evaluates the derivatives (orders 1 and, if `with_second`, 2) of the local `l` at offset y = x − c.
 ///
-/// ∂^n Φ(c + y) = Σ_b L̃[n + b] y^b/b!. `mono` is scratch of length n_coefficients(p).
+/// ∂^n Φ(c + y) = Σ_b L̃\[n + b\] y^b/b!. `mono` is scratch of length n_coefficients(p).
 pub fn l2p(table: &MultiIndexTable, y: [f64; 3], l: &[Coef], with_second: bool, mono: &mut [f64]) -> PointDerivatives {
     let p = table.order();
     let mut out = PointDerivatives::default();
@@ -132,7 +132,7 @@ fn contract(table: &MultiIndexTable, a: usize, l: &[Coef], mono: &[f64]) -> Coef
 /// 4-channel multiply-adds pipeline (the order of summation is fixed, so results are reproducible).
 const PARTIAL_SUMS: usize = 4;
 
-/// Σ_b t[idx[b]] · m[b] over the channels (scalar gathered, coefficient contiguous).
+/// Σ_b t[idx\[b\]] · m\[b\] over the channels (scalar gathered, coefficient contiguous).
 #[inline]
 fn dot_gather(t: &[f64], idx: &[u32], m: &[Coef]) -> Coef {
     let mut acc = [[0.0; N_CHANNELS]; PARTIAL_SUMS];
@@ -157,7 +157,7 @@ fn dot_gather(t: &[f64], idx: &[u32], m: &[Coef]) -> Coef {
     reduce(acc)
 }
 
-/// Σ_b l[idx[b]] · w[b] over the channels (coefficient gathered, scalar weight contiguous).
+/// Σ_b l[idx\[b\]] · w\[b\] over the channels (coefficient gathered, scalar weight contiguous).
 #[inline]
 fn gather_dot(l: &[Coef], idx: &[u32], w: &[f64]) -> Coef {
     let mut acc = [[0.0; N_CHANNELS]; PARTIAL_SUMS];
