@@ -12,7 +12,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use serde_json::json;
-use vortex_fmm::testing::{Distribution, SplitMix64, cloud, rel_l2_mat, rel_l2_vec};
+use vortex_fmm::testing::{Distribution, SplitMix64, Strengths, cloud_with, rel_l2_mat, rel_l2_vec};
 use vortex_fmm::{Fmm, FmmParams, Gaussian, Kernel, Output, Par, Singular, Sources, Targets, Vec3, direct};
 
 #[derive(Parser, Debug)]
@@ -24,6 +24,9 @@ struct Args {
     /// uniform | helix | sheet | plummer.
     #[arg(long, default_value = "uniform")]
     dist: Distribution,
+    /// smooth (a sampled smooth vorticity field, what a VPM carries) | random (white noise).
+    #[arg(long, default_value = "smooth")]
+    strengths: Strengths,
     /// gaussian | singular.
     #[arg(long, default_value = "gaussian")]
     kernel: String,
@@ -70,7 +73,7 @@ fn main() {
     }
     let result = match args.kernel.as_str() {
         "gaussian" => {
-            let c = cloud(args.dist, args.n, args.seed);
+            let c = cloud_with(args.dist, args.n, args.seed, args.strengths);
             match Gaussian::new(args.sigma_over_h * c.h()) {
                 Ok(k) => run(&args, k),
                 Err(e) => Err(e.to_string()),
@@ -94,7 +97,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
-    let c = cloud(args.dist, args.n, args.seed);
+    let c = cloud_with(args.dist, args.n, args.seed, args.strengths);
     let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
     let output = if args.gradient {
         Output::VelocityGradient
@@ -149,6 +152,7 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
     Ok(json!({
         "n": args.n,
         "dist": args.dist.name(),
+        "strengths": args.strengths.name(),
         "kernel": args.kernel,
         "sigma_over_h": if args.kernel == "gaussian" { Some(args.sigma_over_h) } else { None },
         "h": c.h(),

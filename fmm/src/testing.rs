@@ -92,6 +92,63 @@ impl Distribution {
     }
 }
 
+/// How vortex strengths are drawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Strengths {
+    /// What a vortex particle method produces: a smooth vorticity field sampled at the particles.
+    /// Uniform cube: the Beltrami (ABC, A = B = C = 1, k = 2π) field ω = (sin kz + cos ky,
+    /// sin kx + cos kz, sin ky + cos kx); helix and sheet: along the tube / the sheet (as
+    /// [`cloud`]); Plummer: a swirl ω = ẑ × x/a about the axis.
+    Smooth,
+    /// Independent isotropic random vectors (white noise: the hardest case for relative errors,
+    /// because the field largely cancels).
+    Random,
+}
+
+impl std::str::FromStr for Strengths {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "smooth" => Ok(Self::Smooth),
+            "random" => Ok(Self::Random),
+            _ => Err(format!("unknown strengths '{s}': expected smooth or random")),
+        }
+    }
+}
+
+impl Strengths {
+    /// The lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Smooth => "smooth",
+            Self::Random => "random",
+        }
+    }
+}
+
+/// Generates `n` particles of `dist` from `seed` with strengths of the given kind.
+pub fn cloud_with(dist: Distribution, n: usize, seed: u64, strengths: Strengths) -> Cloud {
+    let mut c = cloud(dist, n, seed);
+    let scale = c.volume / n.max(1) as f64;
+    let mut rng = SplitMix64::new(seed ^ 0xA5A5_A5A5);
+    let k = std::f64::consts::TAU;
+    for (x, a) in c.positions.iter().zip(c.alpha.iter_mut()) {
+        *a = match (strengths, dist) {
+            (Strengths::Random, _) => rng.in_ball() * scale,
+            (Strengths::Smooth, Distribution::Uniform) => {
+                Vec3::new(
+                    (k * x.z).sin() + (k * x.y).cos(),
+                    (k * x.x).sin() + (k * x.z).cos(),
+                    (k * x.y).sin() + (k * x.x).cos(),
+                ) * scale
+            }
+            (Strengths::Smooth, Distribution::Plummer) => Vec3::new(-x.y, x.x, 0.0) * (scale / PLUMMER_SCALE),
+            (Strengths::Smooth, _) => *a,
+        };
+    }
+    c
+}
+
 /// Particles with vortex strengths and the distribution's mean spacing.
 #[derive(Clone, Debug)]
 pub struct Cloud {
@@ -118,7 +175,8 @@ const SHEET_AMPLITUDE: f64 = 0.2;
 const SHEET_THICKNESS: f64 = 0.01;
 const PLUMMER_SCALE: f64 = 0.1;
 
-/// Generates `n` particles of `dist` from `seed`.
+/// Generates `n` particles of `dist` from `seed`: tangent strengths for the helix and the sheet,
+/// isotropic random strengths for the uniform cube and the Plummer sphere (see [`cloud_with`]).
 pub fn cloud(dist: Distribution, n: usize, seed: u64) -> Cloud {
     let mut rng = SplitMix64::new(seed);
     let mut positions = Vec::with_capacity(n);

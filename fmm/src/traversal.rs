@@ -7,6 +7,10 @@
 //! with r the cell radius about its expansion centre c. Because a mollified kernel is entire, its
 //! Taylor series converge at any separation and the MAC is purely geometric (DESIGN §4.2).
 //!
+//! M2L uses the singular kernel's tensor when every particle pair of the two cells is farther apart
+//! than [`Kernel::singular_beyond`] (there the kernels agree to round-off and the singular series
+//! converges faster), and the kernel's own tensor otherwise.
+//!
 //! A task owns one target subtree: its locals and its targets' accumulators. Tasks never write
 //! outside what they own, so no locks are needed and results do not depend on the thread count.
 
@@ -14,7 +18,7 @@ use crate::direct::{PairMode, PointField, SourceSoa, p2p};
 use crate::expansion::derivatives::{TensorScratch, scaled_derivative_tensor_into};
 use crate::expansion::operators::m2l;
 use crate::expansion::{Coef, MultiIndexTable};
-use crate::kernel::Kernel;
+use crate::kernel::{Kernel, Singular};
 use crate::tree::Octree;
 
 /// Read-only inputs shared by every task.
@@ -68,7 +72,8 @@ impl<K: Kernel> Scene<'_, K> {
         let dist2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
         let reach = ca.radius + cb.radius;
         if reach * reach < self.theta * self.theta * dist2 {
-            self.m2l_cell(a, b, d, out);
+            let closest = dist2.sqrt() - reach;
+            self.m2l_cell(a, b, d, closest, out);
         } else if ca.is_leaf() && cb.is_leaf() {
             out.near.push((a, b));
         } else if cb.is_leaf() || (!ca.is_leaf() && ca.radius >= cb.radius) {
@@ -82,16 +87,20 @@ impl<K: Kernel> Scene<'_, K> {
         }
     }
 
-    fn m2l_cell(&self, a: u32, b: u32, d: [f64; 3], out: &mut TaskOutput<'_>) {
+    fn m2l_cell(&self, a: u32, b: u32, d: [f64; 3], closest: f64, out: &mut TaskOutput<'_>) {
         let n = self.table.len();
-        scaled_derivative_tensor_into(
-            self.kernel,
-            self.table,
-            d,
-            self.length,
-            &mut out.scratch,
-            &mut out.tensor,
-        );
+        if self.kernel.singular_beyond().is_some_and(|far| closest >= far) {
+            scaled_derivative_tensor_into(&Singular, self.table, d, self.length, &mut out.scratch, &mut out.tensor);
+        } else {
+            scaled_derivative_tensor_into(
+                self.kernel,
+                self.table,
+                d,
+                self.length,
+                &mut out.scratch,
+                &mut out.tensor,
+            );
+        }
         let la = (a - out.root) as usize;
         let lb = b as usize;
         m2l(

@@ -206,9 +206,18 @@ impl std::fmt::Debug for Gaussian {
     }
 }
 
+/// Separation, in core sizes, beyond which G_σ equals 1/(4πr) to double precision for every
+/// derivative the engine uses: the differences are erfc(ρ/√2) and ρ^(2n−1) e^{−ρ²/2} terms, and at
+/// ρ = 10 these are below 2e-23 and 1e-10·e^{−50} ≈ 2e-12 relative for n ≤ 23 (n ≤ 3: 2e-19).
+const SINGULAR_BEYOND_SIGMAS: f64 = 10.0;
+
 impl Kernel for Gaussian {
     fn name(&self) -> &'static str {
         "gaussian"
+    }
+
+    fn singular_beyond(&self) -> Option<f64> {
+        Some(SINGULAR_BEYOND_SIGMAS * self.sigma)
     }
 
     fn validate(&self) -> Result<(), FmmError> {

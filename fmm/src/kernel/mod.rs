@@ -67,6 +67,18 @@ pub trait Kernel: Send + Sync {
     /// D_1, D_2, D_3 at `r2` = r² for the pair interaction (finite for every r2 ≥ 0).
     fn pair_factors(&self, r2: f64) -> PairFactors;
 
+    /// A distance beyond which this kernel equals the singular 1/(4πr) to double precision
+    /// (D_0..D_{p+3} all within round-off), or `None` if there is none.
+    ///
+    /// The FMM expands the singular kernel instead for cell pairs whose closest possible particle
+    /// separation exceeds it. That matters for accuracy, not only speed: for a Gaussian core the
+    /// Taylor series of G_σ about a centre at distance d converges only like (√2 r/d)^p once d ≫ σ
+    /// (|erf| grows like e^{(ρ² − d²/2)/2σ²} on the complex disk of radius ρ), while the series of
+    /// 1/(4πr) converges like (r/d)^p. Default: `None` (always expand the kernel itself).
+    fn singular_beyond(&self) -> Option<f64> {
+        None
+    }
+
     /// Writes the scaled sequence d_n(r) = r^(2n+1) D_n(r) into `out[n]` (r > 0).
     ///
     /// The expansions use d_n, which stays O(1)·(2n−1)!! for any length scale, so high orders neither
@@ -100,6 +112,9 @@ impl<K: Kernel + ?Sized> Kernel for &K {
     }
     fn scaled_radial_derivatives(&self, r2: f64, out: &mut [f64]) {
         (**self).scaled_radial_derivatives(r2, out)
+    }
+    fn singular_beyond(&self) -> Option<f64> {
+        (**self).singular_beyond()
     }
 }
 

@@ -41,6 +41,10 @@ impl Kernel for Singular {
         }
     }
 
+    fn singular_beyond(&self) -> Option<f64> {
+        Some(0.0)
+    }
+
     /// d_n = r^(2n+1) D_n = (−1)ⁿ (2n−1)!!/(4π), independent of r.
     fn scaled_radial_derivatives(&self, _r2: f64, out: &mut [f64]) {
         let mut d = INV_4PI;
