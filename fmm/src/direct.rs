@@ -385,3 +385,61 @@ pub fn evaluate<K: Kernel>(
     }
     Ok(field)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::{Gaussian, Singular};
+    use crate::testing::SplitMix64;
+
+    /// The P2P gradient against centred finite differences of the P2P velocity, for vortex, source
+    /// and dipole strengths together and for each kernel: O(h²) truncation with h = 1e-5 of the
+    /// length scale (≈ 1e-10 relative) plus round-off amplified by 1/h (≈ 1e-11), so 1e-7 relative
+    /// to the largest gradient entry has a wide margin, and a wrong sign or factor fails it.
+    #[test]
+    fn gradient_matches_finite_differences_of_velocity() {
+        let mut rng = SplitMix64::new(5);
+        let n = 40;
+        let x: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
+        let a: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
+        let s: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+        let m: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
+        let sources = Sources::new(&x).with_vortex(&a).with_source(&s).with_dipole(&m);
+        let probes: Vec<Vec3> = (0..10).map(|_| rng.in_ball() * 1.5).collect();
+        let gaussian = Gaussian::new(0.3).expect("valid sigma");
+        check_fd(&gaussian, &sources, &probes);
+        check_fd(&Singular, &sources, &probes);
+    }
+
+    fn check_fd<K: Kernel>(kernel: &K, sources: &Sources<'_>, probes: &[Vec3]) {
+        let h = 1e-5;
+        let exact = evaluate(
+            kernel,
+            sources,
+            Targets::Points(probes),
+            Output::VelocityGradient,
+            Par::Seq,
+        )
+        .expect("valid");
+        for (i, p) in probes.iter().enumerate() {
+            let g = exact.gradient[i];
+            let scale = g.amax();
+            for j in 0..3 {
+                let mut e = Vec3::zeros();
+                e[j] = h;
+                let pts = [p + e, p - e];
+                let f = evaluate(kernel, sources, Targets::Points(&pts), Output::Velocity, Par::Seq).expect("valid");
+                let fd = (f.velocity[0] - f.velocity[1]) / (2.0 * h);
+                for c in 0..3 {
+                    assert!(
+                        (fd[c] - g[(c, j)]).abs() <= 1e-7 * scale,
+                        "{}: ∂u_{c}/∂x_{j}: fd {} vs {}",
+                        kernel.name(),
+                        fd[c],
+                        g[(c, j)]
+                    );
+                }
+            }
+        }
+    }
+}
