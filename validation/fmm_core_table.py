@@ -20,18 +20,18 @@ def main():
     rows = []
     with open(sys.argv[1]) as f:
         settings = [l.split() for l in f if l.strip() and not l.startswith("#")]
-    print("| N | dist | kernel | σ/h | p | θ | leaf | ∇u | t_total (s) | t_build (s) | err u | err ∇u | direct est (s) | speed-up | peak RSS (MB) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| N | dist | strengths | kernel | σ/h | p | θ | leaf | ∇u | t_total (s) | t_build (s) | err u | err ∇u | direct est (s) | speed-up | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for args in settings:
         out = subprocess.run(["target/release/examples/bench", *args, "--repeat", repeat, "--json"],
                              check=True, capture_output=True, text=True).stdout
         d = json.loads(out)
         eg = d["err_gradu_rel_l2"]
-        print(f"| {d['n']:.0e} | {d['dist']} | {d['kernel']} | {d['sigma_over_h'] or '-'} | {d['order']} | "
+        print(f"| {d['n']:.0e} | {d['dist']} | {d['strengths']} | {d['kernel']} | {d['sigma_over_h'] or '-'} | {d['order']} | "
               f"{d['theta']} | {d['leaf_size']} | {'yes' if d['gradient'] else 'no'} | {d['t_total_s']:.3f} | "
               f"{d['t_build_s']:.3f} | {d['err_u_rel_l2']:.2e} | {eg:.2e} | {d['t_direct_est_s']:.1f} | "
               f"{d['speedup_vs_direct']:.0f} | {d['peak_rss_mb']:.0f} |" if eg is not None else
-              f"| {d['n']:.0e} | {d['dist']} | {d['kernel']} | {d['sigma_over_h'] or '-'} | {d['order']} | "
+              f"| {d['n']:.0e} | {d['dist']} | {d['strengths']} | {d['kernel']} | {d['sigma_over_h'] or '-'} | {d['order']} | "
               f"{d['theta']} | {d['leaf_size']} | no | {d['t_total_s']:.3f} | {d['t_build_s']:.3f} | "
               f"{d['err_u_rel_l2']:.2e} | - | {d['t_direct_est_s']:.1f} | {d['speedup_vs_direct']:.0f} | "
               f"{d['peak_rss_mb']:.0f} |", flush=True)
