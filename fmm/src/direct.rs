@@ -12,19 +12,13 @@
 //! reassociating floating-point sums; lanes are summed in a fixed order at the end, making results
 //! independent of the thread count.
 
-use rayon::prelude::{IndexedParallelIterator, ParallelIterator, ParallelSliceMut};
+use rayon::prelude::{IndexedParallelIterator, IntoParallelRefMutIterator, ParallelIterator};
 
 use crate::error::FmmError;
 use crate::geom::{Mat3, Vec3};
 use crate::kernel::{Kernel, Output};
 use crate::params::Par;
 use crate::sources::{Field, Sources, Targets};
-
-/// Targets per block of the direct sum (one parallel task).
-const TARGET_BLOCK: usize = 32;
-
-/// Sources per tile of the direct sum: 4096 sources × 7 doubles ≈ 230 kB, resident in L2.
-const SOURCE_TILE: usize = 4096;
 
 /// Sources processed together by the vectorised pair loop.
 pub const LANES: usize = 8;
@@ -360,21 +354,20 @@ pub fn evaluate<K: Kernel>(
     };
     let mut acc = vec![PointField::default(); points.len()];
     let mode = PairMode::new(&soa, output);
-    // Blocks of targets sweep the sources tile by tile, so each tile is read from cache by the
-    // whole block instead of streaming all N sources from memory for every target.
-    let block = |(i_block, out): (usize, &mut [PointField])| {
-        let first = i_block * TARGET_BLOCK;
-        for tile_start in (0..soa.len()).step_by(SOURCE_TILE) {
-            let tile = tile_start..(tile_start + SOURCE_TILE).min(soa.len());
-            for (k, out_k) in out.iter_mut().enumerate() {
-                let x = points[first + k];
-                p2p(kernel, mode, &soa, std::slice::from_ref(&tile), [x.x, x.y, x.z], out_k);
-            }
-        }
+    let one = |(i, out): (usize, &mut PointField)| {
+        let x = points[i];
+        p2p(
+            kernel,
+            mode,
+            &soa,
+            std::slice::from_ref(&(0..soa.len())),
+            [x.x, x.y, x.z],
+            out,
+        );
     };
     match par {
-        Par::Seq => acc.chunks_mut(TARGET_BLOCK).enumerate().for_each(block),
-        Par::Rayon => acc.par_chunks_mut(TARGET_BLOCK).enumerate().for_each(block),
+        Par::Seq => acc.iter_mut().enumerate().for_each(one),
+        Par::Rayon => acc.par_iter_mut().with_min_len(16).enumerate().for_each(one),
     }
     let mut field = Field::zeros(points.len(), output.has_gradient());
     for (i, a) in acc.iter().enumerate() {
