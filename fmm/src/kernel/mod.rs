@@ -71,10 +71,11 @@ pub trait Kernel: Send + Sync {
     /// (D_0..D_{p+3} all within round-off), or `None` if there is none.
     ///
     /// The FMM expands the singular kernel instead for cell pairs whose closest possible particle
-    /// separation exceeds it. That matters for accuracy, not only speed: for a Gaussian core the
-    /// Taylor series of G_σ about a centre at distance d converges only like (√2 r/d)^p once d ≫ σ
-    /// (|erf| grows like e^{(ρ² − d²/2)/2σ²} on the complex disk of radius ρ), while the series of
-    /// 1/(4πr) converges like (r/d)^p. Default: `None` (always expand the kernel itself).
+    /// separation exceeds it: there the two agree to round-off, the singular radial sequence is
+    /// cheaper, and its Taylor series has the better convergence bound ((r/d)^p, against about
+    /// (√2 r/d)^p for G_σ when d ≫ σ, since |erf| grows like e^{(ρ² − d²/2)/2σ²} on the complex disk
+    /// of radius ρ). In the measured sweeps (validation/README.md) the switch changed the errors by
+    /// less than their third digit. Default: `None` (always expand the kernel itself).
     fn singular_beyond(&self) -> Option<f64> {
         None
     }
