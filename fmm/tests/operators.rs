@@ -73,6 +73,23 @@ fn shifted_multipole(table: &MultiIndexTable, child: &[Coef], shift: [f64; 3]) -
     parent
 }
 
+/// Asserts |a − b| ≤ tol · scale coefficient by coefficient and channel by channel, where `scale`
+/// bounds the sum of the absolute values of the terms behind each coefficient.
+#[track_caller]
+fn assert_round_off(table: &MultiIndexTable, a: &[Coef], b: &[Coef], scale: &[Coef], tol: f64) {
+    for k in 0..table.len() {
+        for c in 0..N_CHANNELS {
+            let err = (a[k][c] - b[k][c]).abs();
+            assert!(
+                err <= tol * scale[k][c],
+                "p={} k={:?} c={c}: {err:e}",
+                table.order(),
+                table.multi_index(k)
+            );
+        }
+    }
+}
+
 fn abs_coefs(c: &[Coef]) -> Vec<Coef> {
     c.iter().map(|v| v.map(f64::abs)).collect()
 }
@@ -92,16 +109,7 @@ fn m2m_equals_p2m_about_the_new_centre() {
         // Each coefficient is a sum of ≤ N particle terms times ≤ n_coef binomial terms, each with
         // ≤ p + 2 roundings: |error| ≤ eps · (N + n_coef + p) · Σ|terms|, with a factor 4 of slack.
         let n_terms = (cl.x.len() + table.len() + p) as f64;
-        for k in 0..table.len() {
-            for c in 0..N_CHANNELS {
-                let err = (via_m2m[k][c] - direct[k][c]).abs();
-                assert!(
-                    err <= 4.0 * EPS * n_terms * scale[k][c],
-                    "p={p} k={:?} c={c}: {err:e}",
-                    table.multi_index(k)
-                );
-            }
-        }
+        assert_round_off(&table, &via_m2m, &direct, &scale, 4.0 * EPS * n_terms);
         for deg in 0..=p {
             let (num, den) = degree_norms(&table, deg, &via_m2m, &direct);
             assert!(num <= 1e-12 * den, "p={p} degree {deg}: relative {:e}", num / den);
@@ -143,16 +151,7 @@ fn m2m_chain_equals_one_shift() {
         );
         // Two binomial sums of ≤ n_coef terms each: eps · 2 (n_coef + p) · Σ|terms|, slack 4.
         let n_terms = 2.0 * (table.len() + p) as f64;
-        for k in 0..table.len() {
-            for c in 0..N_CHANNELS {
-                let err = (chain[k][c] - once[k][c]).abs();
-                assert!(
-                    err <= 4.0 * EPS * n_terms * scale[k][c],
-                    "p={p} k={:?}: {err:e}",
-                    table.multi_index(k)
-                );
-            }
-        }
+        assert_round_off(&table, &chain, &once, &scale, 4.0 * EPS * n_terms);
     }
 }
 
@@ -228,16 +227,7 @@ fn l2l_chain_equals_one_shift() {
         let scale = shifted_local(&table, &shifted_local(&table, &l1_abs, abs3(s12)), abs3(s23));
         // s13 is itself rounded (≤ eps relative); the bound covers it with the two binomial sums.
         let n_terms = 2.0 * (table.len() + p) as f64 + 2.0;
-        for k in 0..table.len() {
-            for c in 0..N_CHANNELS {
-                let err = (chain[k][c] - once[k][c]).abs();
-                assert!(
-                    err <= 4.0 * EPS * n_terms * scale[k][c],
-                    "p={p} k={:?}: {err:e}",
-                    table.multi_index(k)
-                );
-            }
-        }
+        assert_round_off(&table, &chain, &once, &scale, 4.0 * EPS * n_terms);
     }
 }
 

@@ -486,12 +486,7 @@ mod tests {
         fn scaled_radial_derivatives(&self, r2: f64, out: &mut [f64]) {
             // As the trait's default (consistent with radial_derivatives), unless that is the defect.
             self.radial_derivatives(r2, out);
-            let r = r2.sqrt();
-            let mut scale = r;
-            for v in out.iter_mut() {
-                *v *= scale;
-                scale *= r2;
-            }
+            crate::kernel::scale_radial_sequence(r2, out);
             if let Defect::ScaledD2 = self.0 {
                 out[2] *= 1.0 + 1e-6;
             }

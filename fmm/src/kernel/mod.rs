@@ -88,12 +88,7 @@ pub trait Kernel: Send + Sync {
     /// is representable; built-in kernels compute d_n directly.
     fn scaled_radial_derivatives(&self, r2: f64, out: &mut [f64]) {
         self.radial_derivatives(r2, out);
-        let r = r2.sqrt();
-        let mut scale = r;
-        for v in out.iter_mut() {
-            *v *= scale;
-            scale *= r2;
-        }
+        scale_radial_sequence(r2, out);
     }
 }
 
@@ -116,6 +111,16 @@ impl<K: Kernel + ?Sized> Kernel for &K {
     }
     fn singular_beyond(&self) -> Option<f64> {
         (**self).singular_beyond()
+    }
+}
+
+/// Turns D_n(r) into d_n(r) = r^(2n+1) D_n(r) in place (`out[n]`), with `r2` = r²: the default of
+/// [`Kernel::scaled_radial_derivatives`], exact wherever D_n itself is representable.
+pub fn scale_radial_sequence(r2: f64, out: &mut [f64]) {
+    let mut scale = r2.sqrt();
+    for v in out.iter_mut() {
+        *v *= scale;
+        scale *= r2;
     }
 }
 
