@@ -16,6 +16,7 @@ use rayon::prelude::{IndexedParallelIterator, IntoParallelRefMutIterator, Parall
 
 use crate::error::FmmError;
 use crate::geom::{Mat3, Vec3};
+use crate::images::{ImageSources, Images};
 use crate::kernel::{Kernel, Output};
 use crate::params::Par;
 use crate::sources::{Field, Sources, Targets};
@@ -377,6 +378,29 @@ pub fn evaluate<K: Kernel>(
         }
     }
     Ok(field)
+}
+
+/// Direct sum over `sources` and all their `images`, evaluated at `targets` in the modelled part
+/// (`Targets::Sources` = the untransformed source positions). The oracle of the image tests.
+pub fn evaluate_with_images<K: Kernel>(
+    kernel: &K,
+    sources: &Sources<'_>,
+    targets: Targets<'_>,
+    images: &Images,
+    output: Output,
+    par: Par,
+) -> Result<Field, FmmError> {
+    if images.is_trivial() {
+        return evaluate(kernel, sources, targets, output, par);
+    }
+    validate_inputs(kernel, sources, &targets)?;
+    let mut all = ImageSources::default();
+    images.replicate_into(sources, &mut all);
+    let points = match targets {
+        Targets::Sources => sources.positions,
+        Targets::Points(p) => p,
+    };
+    evaluate(kernel, &all.as_sources(), Targets::Points(points), output, par)
 }
 
 #[cfg(test)]

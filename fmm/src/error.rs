@@ -101,6 +101,9 @@ pub enum FmmError {
     /// Invalid FMM parameters.
     #[error("invalid FMM parameters: {0}")]
     InvalidParams(#[from] ParamError),
+    /// An image set that cannot be built (zero Z, a zero axis or normal, a non-finite point).
+    #[error("invalid images: {0}")]
+    InvalidImages(String),
     /// A requested feature is not available in this version.
     #[error("unsupported: {0}")]
     Unsupported(&'static str),

@@ -9,6 +9,7 @@ use crate::direct::{PairMode, PointField, SourceSoa, validate_inputs};
 use crate::error::FmmError;
 use crate::expansion::MultiIndexTable;
 use crate::expansion::derivatives::TensorScratch;
+use crate::images::Images;
 use crate::kernel::{Kernel, Output};
 use crate::params::{FmmParams, Par};
 use crate::passes::{Downward, upward_subtree, upward_top_cell};
@@ -137,6 +138,54 @@ impl<K: Kernel> Fmm<K> {
         stats.depth = self.ws.source_tree.depth();
         stats.n_leaves = self.ws.source_tree.n_leaves();
         stats.t_total_s = start.elapsed().as_secs_f64();
+        Ok(stats)
+    }
+
+    /// Evaluates the field of `sources` and all their `images` at `targets` (which stay in the
+    /// modelled part; `Targets::Sources` means the untransformed source positions). See
+    /// [`evaluate_into`](Self::evaluate_into) and [`Images`].
+    pub fn evaluate_with_images(
+        &mut self,
+        sources: &Sources<'_>,
+        targets: Targets<'_>,
+        images: &Images,
+        output: Output,
+    ) -> Result<(Field, Stats), FmmError> {
+        let mut field = Field::default();
+        let stats = self.evaluate_with_images_into(sources, targets, images, output, &mut field)?;
+        Ok((field, stats))
+    }
+
+    /// [`evaluate_with_images`](Self::evaluate_with_images) into `field` (overwritten).
+    ///
+    /// Every image is placed in the source tree, so the cost grows with the images that are near
+    /// the targets (near field and fine M2L), while distant images are reached through coarse
+    /// cells. With trivial images this is exactly [`evaluate_into`](Self::evaluate_into).
+    pub fn evaluate_with_images_into(
+        &mut self,
+        sources: &Sources<'_>,
+        targets: Targets<'_>,
+        images: &Images,
+        output: Output,
+        field: &mut Field,
+    ) -> Result<Stats, FmmError> {
+        if images.is_trivial() {
+            return self.evaluate_into(sources, targets, output, field);
+        }
+        let start = Instant::now();
+        validate_inputs(&self.kernel, sources, &targets)?;
+        let mut all = std::mem::take(&mut self.ws.images);
+        images.replicate_into(sources, &mut all);
+        let points = match targets {
+            Targets::Sources => sources.positions,
+            Targets::Points(p) => p,
+        };
+        let result = self.evaluate_into(&all.as_sources(), Targets::Points(points), output, field);
+        self.ws.images = all;
+        let mut stats = result?;
+        let t_replicate = start.elapsed().as_secs_f64() - stats.t_total_s;
+        stats.t_build_s += t_replicate;
+        stats.t_total_s += t_replicate;
         Ok(stats)
     }
 

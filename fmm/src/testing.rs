@@ -10,7 +10,8 @@
 //!
 //! The generator is a SplitMix64 stream so results are reproducible without extra dependencies.
 
-use crate::geom::{Mat3, Vec3};
+use crate::geom::{Aabb, Mat3, Vec3};
+use crate::images::Images;
 
 /// A reproducible pseudo-random stream (SplitMix64).
 #[derive(Clone, Debug)]
@@ -258,4 +259,83 @@ pub fn rel_l2_mat(a: &[Mat3], b: &[Mat3]) -> f64 {
     let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).norm_squared()).sum();
     let den: f64 = b.iter().map(|y| y.norm_squared()).sum();
     if den == 0.0 { num.sqrt() } else { (num / den).sqrt() }
+}
+
+/// Images placed around a cloud as a benchmark scene, from a spec such as `rot:5`, `rot:5:x`,
+/// `mirror:z`, `lattice:x:1` or a `+`-joined combination (`rot:5+mirror:z`); `none` is no images.
+///
+/// * `rot:Z[:axis]`: Z-fold rotation about a line along `axis` (x, y or z; default z) placed so
+///   that the cloud's bounding sphere just fits in its 2π/Z wedge, so neighbouring copies touch, as
+///   a propeller's blades do.
+/// * `mirror:axis`: the plane normal to `axis` touching the cloud's bounding box from below.
+/// * `lattice:axis:c`: copies translated by n·L along `axis`, |n| ≤ c, L the box length (copies
+///   touch).
+pub fn images_around(spec: &str, positions: &[Vec3]) -> Result<Images, String> {
+    let mut bbox = Aabb::empty();
+    for x in positions {
+        bbox.grow([x.x, x.y, x.z]);
+    }
+    let (lo, hi) = if bbox.is_empty() {
+        (Vec3::zeros(), Vec3::zeros())
+    } else {
+        (Vec3::from(bbox.min), Vec3::from(bbox.max))
+    };
+    let centre = (lo + hi) * 0.5;
+    let radius = positions
+        .iter()
+        .map(|x| (x - centre).norm())
+        .fold(0.0, f64::max)
+        .max(1e-300);
+    let axis_of = |s: Option<&str>| -> Result<usize, String> {
+        match s.unwrap_or("z") {
+            "x" => Ok(0),
+            "y" => Ok(1),
+            "z" => Ok(2),
+            other => Err(format!("unknown axis '{other}': expected x, y or z")),
+        }
+    };
+    let unit = |i: usize| {
+        let mut e = Vec3::zeros();
+        e[i] = 1.0;
+        e
+    };
+    let mut out = Images::none();
+    if spec == "none" {
+        return Ok(out);
+    }
+    for part in spec.split('+') {
+        let fields: Vec<&str> = part.split(':').collect();
+        let im = match fields.as_slice() {
+            ["rot", z, rest @ ..] if rest.len() <= 1 => {
+                let z: usize = z.parse().map_err(|_| format!("bad copy count in '{part}'"))?;
+                let a = axis_of(rest.first().copied())?;
+                let half_angle = std::f64::consts::PI / z.max(1) as f64;
+                // Offset the axis from the cloud centre along the next coordinate direction.
+                let off = if z <= 1 {
+                    0.0
+                } else {
+                    radius / half_angle.sin().min(1.0)
+                };
+                let origin = centre - unit((a + 1) % 3) * off;
+                Images::rotational(z, unit(a), origin).map_err(|e| e.to_string())?
+            }
+            ["mirror", a] => {
+                let a = axis_of(Some(a))?;
+                Images::mirror(unit(a), lo).map_err(|e| e.to_string())?
+            }
+            ["lattice", a, c] => {
+                let a = axis_of(Some(a))?;
+                let c: usize = c.parse().map_err(|_| format!("bad count in '{part}'"))?;
+                let length = (hi[a] - lo[a]).max(radius * 1e-12);
+                Images::lattice(&[unit(a) * length], &[c]).map_err(|e| e.to_string())?
+            }
+            _ => {
+                return Err(format!(
+                    "unknown image spec '{part}': expected rot:Z[:axis], mirror:axis, lattice:axis:count"
+                ));
+            }
+        };
+        out = out.combine(&im);
+    }
+    Ok(out)
 }

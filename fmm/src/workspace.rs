@@ -4,6 +4,7 @@
 
 use crate::direct::{PointField, SourceSoa};
 use crate::expansion::{Coef, MultiIndexTable};
+use crate::images::ImageSources;
 use crate::tree::Octree;
 use std::sync::Arc;
 
@@ -24,6 +25,8 @@ pub struct Workspace {
     pub(crate) acc: Vec<PointField>,
     /// Length unit ℓ of the expansions (the tree size).
     pub(crate) length: f64,
+    /// The sources with all their images (only used when images are asked for).
+    pub(crate) images: ImageSources,
     /// Multi-index tables for the current order.
     pub(crate) table: Option<Arc<MultiIndexTable>>,
 }

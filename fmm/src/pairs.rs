@@ -1,0 +1,1 @@
+//! Short-range pair sums (being written).
