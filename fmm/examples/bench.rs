@@ -7,12 +7,17 @@
 //!     --kernel gaussian --sigma-over-h 1 --order 8 --theta 0.5 --gradient --check 1000 --json
 //! ```
 //! `h` is the mean spacing (V/N)^(1/3) of the distribution. Times are medians over `--repeat` runs.
+//! `--tol EPS` switches to tolerance mode (order, θ, leaf chosen by the engine; the JSON reports the
+//! chosen ones and the engine's own estimate `est_err_*` beside the measured `err_*`). `--images`
+//! places copies around the cloud (e.g. `rot:5`): the check then sums over every image too.
+
+#![recursion_limit = "256"]
 
 use std::time::Instant;
 
 use clap::Parser;
 use serde_json::json;
-use vortex_fmm::testing::{Distribution, SplitMix64, Strengths, cloud_with, rel_l2_mat, rel_l2_vec};
+use vortex_fmm::testing::{Distribution, SplitMix64, Strengths, cloud_with, images_around, rel_l2_mat, rel_l2_vec};
 use vortex_fmm::{Fmm, FmmParams, Gaussian, Kernel, Output, Par, Singular, Sources, Targets, Vec3, direct};
 
 #[derive(Parser, Debug)]
@@ -42,15 +47,20 @@ struct Args {
     /// Leaf size.
     #[arg(long, default_value_t = 64)]
     leaf: usize,
-    /// Requested tolerance (tolerance mode; comes with the images/tolerance issue).
+    /// Requested tolerance: tolerance mode picks order, θ and leaf (overrides --order/--theta/--leaf).
     #[arg(long)]
     tol: Option<f64>,
     /// Also compute the velocity gradient.
     #[arg(long)]
     gradient: bool,
-    /// Image copies, e.g. rot:5 (comes with the images/tolerance issue).
-    #[arg(long)]
-    images: Option<String>,
+    /// Image copies placed around the cloud: rot:Z[:axis], mirror:axis, lattice:axis:count, joined
+    /// by '+' (see `testing::images_around`); the cloud is the modelled part.
+    #[arg(long, default_value = "none")]
+    images: String,
+    /// Tolerance mode: evaluations in a row with the same evaluator (the choice is reused); the
+    /// reported times are those of the last call, the first call's are reported separately.
+    #[arg(long, default_value_t = 1)]
+    calls: usize,
     /// Number of targets checked against the direct sum.
     #[arg(long, default_value_t = 1000)]
     check: usize,
@@ -67,10 +77,6 @@ struct Args {
 
 fn main() {
     let args = Args::parse();
-    if args.tol.is_some() || args.images.is_some() {
-        eprintln!("unsupported: --tol and --images come with the images/tolerance-mode issue");
-        std::process::exit(2);
-    }
     let result = match args.kernel.as_str() {
         "gaussian" => {
             let c = cloud_with(args.dist, args.n, args.seed, args.strengths);
@@ -104,25 +110,41 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
     } else {
         Output::Velocity
     };
+    let images = images_around(&args.images, &c.positions)?;
     let params = FmmParams {
         order: args.order,
         theta: args.theta,
         leaf_size: args.leaf,
         ..FmmParams::default()
     };
-    let mut fmm = Fmm::new(kernel, params).map_err(|e| e.to_string())?;
+    let mut fmm = match args.tol {
+        Some(eps) => Fmm::with_tolerance(kernel, eps),
+        None => Fmm::new(kernel, params),
+    }
+    .map_err(|e| e.to_string())?;
     let mut builds = Vec::new();
     let mut totals = Vec::new();
+    let mut first = None;
     let mut last = None;
-    for _ in 0..args.repeat.max(1) {
-        let (field, stats) = fmm
-            .evaluate(&sources, Targets::Sources, output)
-            .map_err(|e| e.to_string())?;
-        builds.push(stats.t_build_s);
-        totals.push(stats.t_total_s);
-        last = Some((field, stats));
+    let calls = if args.tol.is_some() { args.calls.max(1) } else { 1 };
+    for call in 0..calls {
+        let repeats = if call + 1 == calls { args.repeat.max(1) } else { 1 };
+        for _ in 0..repeats {
+            let (field, stats) = fmm
+                .evaluate_with_images(&sources, Targets::Sources, &images, output)
+                .map_err(|e| e.to_string())?;
+            if first.is_none() {
+                first = Some(stats);
+            }
+            if call + 1 == calls {
+                builds.push(stats.t_build_s);
+                totals.push(stats.t_total_s);
+            }
+            last = Some((field, stats));
+        }
     }
     let (field, stats) = last.ok_or("no run")?;
+    let first = first.ok_or("no run")?;
     let (t_build, t_total) = (median(builds), median(totals));
 
     let n_check = args.check.min(args.n);
@@ -132,8 +154,15 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
         .collect();
     let probe: Vec<Vec3> = picks.iter().map(|&i| c.positions[i]).collect();
     let t0 = Instant::now();
-    let exact = direct::evaluate(fmm.kernel(), &sources, Targets::Points(&probe), output, Par::Rayon)
-        .map_err(|e| e.to_string())?;
+    let exact = direct::evaluate_with_images(
+        fmm.kernel(),
+        &sources,
+        Targets::Points(&probe),
+        &images,
+        output,
+        Par::Rayon,
+    )
+    .map_err(|e| e.to_string())?;
     let t_check = t0.elapsed().as_secs_f64();
     let u: Vec<Vec3> = picks.iter().map(|&i| field.velocity[i]).collect();
     let err_u = rel_l2_vec(&u, &exact.velocity);
@@ -148,7 +177,8 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
     } else {
         0.0
     };
-    let interactions = (n_check * args.n) as f64;
+    let interactions = (n_check * args.n * images.len()) as f64;
+    let est = stats.estimate;
     Ok(json!({
         "n": args.n,
         "dist": args.dist.name(),
@@ -156,11 +186,13 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
         "kernel": args.kernel,
         "sigma_over_h": if args.kernel == "gaussian" { Some(args.sigma_over_h) } else { None },
         "h": c.h(),
-        "order": args.order,
-        "theta": args.theta,
-        "leaf_size": args.leaf,
+        "order": stats.params.order,
+        "theta": stats.params.theta,
+        "leaf_size": stats.params.leaf_size,
+        "tol": args.tol,
         "gradient": args.gradient,
-        "images": "none",
+        "images": args.images,
+        "n_images": images.len(),
         "threads": rayon::current_num_threads(),
         "repeat": args.repeat.max(1),
         "t_build_s": t_build,
@@ -179,6 +211,17 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
         "direct_interactions_per_s": if t_check > 0.0 { interactions / t_check } else { 0.0 },
         "speedup_vs_direct": if t_total > 0.0 { t_direct_est / t_total } else { 0.0 },
         "peak_rss_mb": peak_rss_mb(),
+        "calls": calls,
+        "est_err_u": est.map(|e| e.err_u),
+        "est_err_gradu": est.and_then(|e| e.err_gradu),
+        "est_n_check": est.map(|e| e.n_check),
+        "est_tries": est.map(|e| e.tries),
+        "t_est_check_s": est.map(|e| e.t_check_s),
+        "first_call_t_total_s": first.t_total_s,
+        "first_call_tries": first.estimate.map(|e| e.tries),
+        "first_call_order": first.params.order,
+        "first_call_theta": first.params.theta,
+        "first_call_leaf_size": first.params.leaf_size,
     }))
 }
 

@@ -55,6 +55,12 @@ pub enum ParamError {
     /// The leaf size must be at least 1.
     #[error("leaf size must be at least 1 (got 0); typical values are 16..128")]
     ZeroLeafSize,
+    /// A tolerance must lie in (0, 1).
+    #[error("tolerance eps = {eps} is outside (0, 1); ask for a relative L2 error such as 1e-6")]
+    InvalidTolerance {
+        /// Requested tolerance.
+        eps: f64,
+    },
     /// The tree depth limit must be in 1..=MAX_DEPTH.
     #[error("max_depth = {depth} is outside 1..={max}")]
     InvalidDepth {
@@ -104,6 +110,15 @@ pub enum FmmError {
     /// An image set that cannot be built (zero Z, a zero axis or normal, a non-finite point).
     #[error("invalid images: {0}")]
     InvalidImages(String),
+    /// The cutoff radius of a short-range pair sum ([`crate::pairs`]) is unusable.
+    #[error(
+        "invalid pair-sum cutoff {value}: it must be finite and > 0 with cutoff² a normal f64 \
+         (about 1.5e-154 ≤ cutoff ≤ 1.3e154); pass the interaction radius, e.g. 5σ for a Gaussian"
+    )]
+    InvalidCutoff {
+        /// The offending value.
+        value: f64,
+    },
     /// A requested feature is not available in this version.
     #[error("unsupported: {0}")]
     Unsupported(&'static str),

@@ -6,7 +6,7 @@ use std::time::Instant;
 use rayon::prelude::{IntoParallelIterator, ParallelIterator};
 
 use crate::direct::{PairMode, PointField, SourceSoa, validate_inputs};
-use crate::error::FmmError;
+use crate::error::{FmmError, ParamError};
 use crate::expansion::MultiIndexTable;
 use crate::expansion::derivatives::TensorScratch;
 use crate::images::Images;
@@ -14,6 +14,7 @@ use crate::kernel::{Kernel, Output};
 use crate::params::{FmmParams, Par};
 use crate::passes::{Downward, upward_subtree, upward_top_cell};
 use crate::sources::{Field, Sources, Targets};
+use crate::tolerance::{Accuracy, ErrorEstimate, Problem, TuneConfig, Tuner};
 use crate::traversal::{Counts, Scene, TaskOutput};
 use crate::tree::{Octree, TreeLimits, task_roots};
 use crate::workspace::Workspace;
@@ -32,6 +33,10 @@ pub struct Stats {
     pub t_interact_s: f64,
     /// Whole evaluation including validation and scatter (s).
     pub t_total_s: f64,
+    /// Thread time (summed over tasks) of the traversal with its M2L and of the downward pass (s).
+    pub t_far_thread_s: f64,
+    /// Thread time (summed over tasks) of the near field (s).
+    pub t_near_thread_s: f64,
     /// Number of M2L translations.
     pub n_m2l: u64,
     /// Number of particle–particle pairs in the near field.
@@ -40,6 +45,10 @@ pub struct Stats {
     pub depth: usize,
     /// Source-tree leaves.
     pub n_leaves: usize,
+    /// The parameters used (chosen by tolerance mode, or the fixed ones).
+    pub params: FmmParams,
+    /// Tolerance mode: the sampled error of the returned result and how it was reached.
+    pub estimate: Option<ErrorEstimate>,
 }
 
 /// A fast multipole evaluator for kernel `K`, keeping its workspace between calls.
@@ -64,10 +73,11 @@ pub struct Fmm<K: Kernel> {
     kernel: K,
     params: FmmParams,
     ws: Workspace,
+    tuner: Option<Tuner>,
 }
 
 impl<K: Kernel> Fmm<K> {
-    /// A new evaluator; checks the kernel and the parameters.
+    /// A new evaluator with fixed parameters; checks the kernel and the parameters.
     pub fn new(kernel: K, params: FmmParams) -> Result<Self, FmmError> {
         kernel.validate()?;
         params.validate()?;
@@ -75,7 +85,45 @@ impl<K: Kernel> Fmm<K> {
             kernel,
             params,
             ws: Workspace::default(),
+            tuner: None,
         })
+    }
+
+    /// A new evaluator in tolerance mode (see [`tolerance`](crate::tolerance)): each evaluation
+    /// picks order, θ and leaf size so that the sampled relative L2 errors of u (and ∇u when asked)
+    /// are at most `eps`, and reports its estimate in [`Stats::estimate`].
+    ///
+    /// # Example
+    /// ```
+    /// use vortex_fmm::{Fmm, Gaussian, Output, Sources, Targets};
+    /// use vortex_fmm::testing::{cloud, Distribution};
+    /// let c = cloud(Distribution::Sheet, 4000, 2);
+    /// let mut fmm = Fmm::with_tolerance(Gaussian::new(c.h()).unwrap(), 1e-6).unwrap();
+    /// let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
+    /// let (_field, stats) = fmm.evaluate(&sources, Targets::Sources, Output::VelocityGradient).unwrap();
+    /// let est = stats.estimate.unwrap();
+    /// assert!(est.met && est.max() <= 1e-6);
+    /// ```
+    pub fn with_tolerance(kernel: K, eps: f64) -> Result<Self, FmmError> {
+        Self::with_tolerance_config(kernel, eps, TuneConfig::default())
+    }
+
+    /// [`with_tolerance`](Self::with_tolerance) with explicit settings of the tolerance mode.
+    pub fn with_tolerance_config(kernel: K, eps: f64, config: TuneConfig) -> Result<Self, FmmError> {
+        if !(eps > 0.0 && eps < 1.0) {
+            return Err(ParamError::InvalidTolerance { eps }.into());
+        }
+        let mut fmm = Self::new(kernel, FmmParams::default())?;
+        fmm.tuner = Some(Tuner::new(eps, config));
+        Ok(fmm)
+    }
+
+    /// A new evaluator for either kind of [`Accuracy`].
+    pub fn with_accuracy(kernel: K, accuracy: Accuracy) -> Result<Self, FmmError> {
+        match accuracy {
+            Accuracy::Fixed(params) => Self::new(kernel, params),
+            Accuracy::Tolerance(eps) => Self::with_tolerance(kernel, eps),
+        }
     }
 
     /// The kernel.
@@ -83,15 +131,24 @@ impl<K: Kernel> Fmm<K> {
         &self.kernel
     }
 
-    /// The parameters.
+    /// The parameters (in tolerance mode: those chosen for the last evaluation).
     pub fn params(&self) -> &FmmParams {
         &self.params
     }
 
-    /// Changes the parameters (the workspace is kept).
+    /// The requested accuracy.
+    pub fn accuracy(&self) -> Accuracy {
+        match &self.tuner {
+            Some(t) => Accuracy::Tolerance(t.eps),
+            None => Accuracy::Fixed(self.params),
+        }
+    }
+
+    /// Switches to fixed parameters (leaving tolerance mode; the workspace is kept).
     pub fn set_params(&mut self, params: FmmParams) -> Result<(), FmmError> {
         params.validate()?;
         self.params = params;
+        self.tuner = None;
         Ok(())
     }
 
@@ -122,23 +179,7 @@ impl<K: Kernel> Fmm<K> {
         output: Output,
         field: &mut Field,
     ) -> Result<Stats, FmmError> {
-        let start = Instant::now();
-        validate_inputs(&self.kernel, sources, &targets)?;
-        let mut stats = Stats::default();
-        let table = self.ws.table_for(self.params.order);
-        self.build_trees(sources, targets);
-        stats.t_build_s = start.elapsed().as_secs_f64();
-        self.upward_pass(&table);
-        stats.t_upward_s = start.elapsed().as_secs_f64() - stats.t_build_s;
-        let counts = self.interactions(&table, output, targets);
-        stats.t_interact_s = start.elapsed().as_secs_f64() - stats.t_build_s - stats.t_upward_s;
-        self.scatter(targets, output, field);
-        stats.n_m2l = counts.m2l;
-        stats.n_p2p_pairs = counts.p2p_pairs;
-        stats.depth = self.ws.source_tree.depth();
-        stats.n_leaves = self.ws.source_tree.n_leaves();
-        stats.t_total_s = start.elapsed().as_secs_f64();
-        Ok(stats)
+        self.evaluate_with_images_into(sources, targets, &Images::none(), output, field)
     }
 
     /// Evaluates the field of `sources` and all their `images` at `targets` (which stay in the
@@ -169,24 +210,106 @@ impl<K: Kernel> Fmm<K> {
         output: Output,
         field: &mut Field,
     ) -> Result<Stats, FmmError> {
-        if images.is_trivial() {
-            return self.evaluate_into(sources, targets, output, field);
-        }
         let start = Instant::now();
         validate_inputs(&self.kernel, sources, &targets)?;
+        let trivial = images.is_trivial();
         let mut all = std::mem::take(&mut self.ws.images);
-        images.replicate_into(sources, &mut all);
-        let points = match targets {
-            Targets::Sources => sources.positions,
-            Targets::Points(p) => p,
+        if !trivial {
+            images.replicate_into(sources, &mut all);
+        }
+        let (src, tgt) = if trivial {
+            (*sources, targets)
+        } else {
+            let points = match targets {
+                Targets::Sources => sources.positions,
+                Targets::Points(p) => p,
+            };
+            (all.as_sources(), Targets::Points(points))
         };
-        let result = self.evaluate_into(&all.as_sources(), Targets::Points(points), output, field);
+        let t_replicate = start.elapsed().as_secs_f64();
+        let Self {
+            kernel,
+            params,
+            ws,
+            tuner,
+        } = self;
+        let result = match tuner {
+            None => Ok(Run {
+                kernel,
+                params: *params,
+                ws,
+            }
+            .evaluate(&src, tgt, output, field)),
+            Some(tuner) => {
+                let problem = Problem {
+                    sources: &src,
+                    targets: match tgt {
+                        Targets::Sources => src.positions,
+                        Targets::Points(p) => p,
+                    },
+                    output,
+                    max_depth: params.max_depth,
+                };
+                tuner
+                    .run(
+                        kernel,
+                        &problem,
+                        |chosen, field| {
+                            *params = chosen;
+                            Run {
+                                kernel,
+                                params: chosen,
+                                ws,
+                            }
+                            .evaluate(&src, tgt, output, field)
+                        },
+                        field,
+                    )
+                    .map(|(stats, est)| Stats {
+                        estimate: Some(est),
+                        ..stats
+                    })
+            }
+        };
         self.ws.images = all;
         let mut stats = result?;
-        let t_replicate = start.elapsed().as_secs_f64() - stats.t_total_s;
         stats.t_build_s += t_replicate;
-        stats.t_total_s += t_replicate;
+        stats.t_total_s = start.elapsed().as_secs_f64();
         Ok(stats)
+    }
+}
+
+/// One evaluation with fixed parameters: the borrowed parts of an [`Fmm`].
+struct Run<'a, K: Kernel> {
+    kernel: &'a K,
+    params: FmmParams,
+    ws: &'a mut Workspace,
+}
+
+impl<K: Kernel> Run<'_, K> {
+    /// The whole evaluation on validated inputs.
+    fn evaluate(&mut self, sources: &Sources<'_>, targets: Targets<'_>, output: Output, field: &mut Field) -> Stats {
+        let start = Instant::now();
+        let mut stats = Stats {
+            params: self.params,
+            ..Stats::default()
+        };
+        let table = self.ws.table_for(self.params.order);
+        self.build_trees(sources, targets);
+        stats.t_build_s = start.elapsed().as_secs_f64();
+        self.upward_pass(&table);
+        stats.t_upward_s = start.elapsed().as_secs_f64() - stats.t_build_s;
+        let counts = self.interactions(&table, output, targets);
+        stats.t_interact_s = start.elapsed().as_secs_f64() - stats.t_build_s - stats.t_upward_s;
+        self.scatter(targets, output, field);
+        stats.n_m2l = counts.m2l;
+        stats.n_p2p_pairs = counts.p2p_pairs;
+        stats.t_far_thread_s = counts.t_far;
+        stats.t_near_thread_s = counts.t_near;
+        stats.depth = self.ws.source_tree.depth();
+        stats.n_leaves = self.ws.source_tree.n_leaves();
+        stats.t_total_s = start.elapsed().as_secs_f64();
+        stats
     }
 
     fn build_trees(&mut self, sources: &Sources<'_>, targets: Targets<'_>) {
@@ -283,14 +406,21 @@ impl<K: Kernel> Fmm<K> {
             inv_len: 1.0 / ws.length,
         };
         let counts = run(self.params.par, outputs, |mut out| {
+            let t0 = Instant::now();
             scene.interact(out.root, source_root, &mut out);
+            let t1 = Instant::now();
             scene.near_field(&mut out);
+            let t2 = Instant::now();
             down.run(out.root, out.locals, &mut out.has_local, out.acc, out.first_target);
+            out.counts.t_far = (t1 - t0).as_secs_f64() + t2.elapsed().as_secs_f64();
+            out.counts.t_near = (t2 - t1).as_secs_f64();
             out.counts
         });
         counts.into_iter().fold(Counts::default(), |a, c| Counts {
             m2l: a.m2l + c.m2l,
             p2p_pairs: a.p2p_pairs + c.p2p_pairs,
+            t_far: a.t_far + c.t_far,
+            t_near: a.t_near + c.t_near,
         })
     }
 

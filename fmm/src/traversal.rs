@@ -40,6 +40,10 @@ pub(crate) struct Scene<'a, K: Kernel> {
 pub(crate) struct Counts {
     pub m2l: u64,
     pub p2p_pairs: u64,
+    /// Thread time in the traversal with its M2L and in the downward pass (s).
+    pub t_far: f64,
+    /// Thread time in the near field (s).
+    pub t_near: f64,
 }
 
 /// What a task writes: its subtree's locals and its targets' fields, and scratch.

@@ -1,0 +1,642 @@
+//! Tolerance mode: the user asks for an accuracy, the engine picks the expansion order p, the
+//! opening angle θ and the leaf size that reach it at the least predicted time.
+//!
+//! * **Error model.** For the θ criterion the M2L truncation error falls geometrically in p at a
+//!   rate set by θ, so the relative L2 error of each output q (u, ∇u) is modelled as
+//!   ln ε_q = a_q + b_q (p + 1) ln θ. The prior (a_u = −4.5, a_∇u = −2.5, b = 1) is
+//!   pessimistic; every evaluation measures the error on a random sample of targets against the
+//!   direct sum, and (a_q, b_q) are refitted by least squares on the recent measurements.
+//! * **Cost model.** The numbers of P2P pairs and M2L translations of every (θ, leaf) candidate are
+//!   counted by a dry dual-tree walk (no arithmetic) over one fine tree, whose cells with at most L
+//!   points stand in for the leaves of the tree with leaf size L (the trees split at the same bounding
+//!   box centres, so this is exact). Per-pair and per-term costs come from a microbenchmark of the
+//!   real P2P and M2L kernels on this machine.
+//! * **Control.** The cheapest candidate whose predicted error is below ε/`choose_margin` is run; the
+//!   result is accepted when the sampled error is below ε/`accept_margin`, otherwise the model is
+//!   refitted and the next candidate run (at most `max_tries`). The choice is kept for the next call
+//!   (time steps of a slowly changing cloud), re-explored when a cheaper candidate is predicted to
+//!   suffice and recounted when the numbers of sources or targets change by more than 25 %.
+//!
+//! The sampled error is a statistical estimate: with n_check = 256 targets its relative spread is a
+//! few tens of per cent on the test clouds, which `accept_margin` = 1.5 covers (see `tests/tolerance.rs`).
+
+use std::time::Instant;
+
+use rayon::prelude::{IntoParallelRefIterator, ParallelIterator};
+
+use crate::direct::{PairMode, PointField, SourceSoa, p2p};
+use crate::evaluate::Stats;
+use crate::expansion::derivatives::{TensorScratch, scaled_derivative_tensor_into};
+use crate::expansion::multi_index::n_coefficients;
+use crate::expansion::operators::m2l;
+use crate::expansion::{Coef, MultiIndexTable};
+use crate::geom::Vec3;
+use crate::kernel::{Kernel, Output};
+use crate::params::{FmmParams, MAX_ORDER, Par};
+use crate::sources::{Field, Sources};
+use crate::testing::SplitMix64;
+use crate::tree::{Octree, TreeLimits, task_roots};
+
+/// How accurate an evaluation must be.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Accuracy {
+    /// Fixed order, θ and leaf size.
+    Fixed(FmmParams),
+    /// Relative L2 errors of u (and ∇u when asked) at most this value, as estimated on a sample.
+    Tolerance(f64),
+}
+
+/// Settings of tolerance mode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TuneConfig {
+    /// Targets checked against the direct sum after each evaluation.
+    pub n_check: usize,
+    /// Candidates must be predicted below ε / `choose_margin`.
+    pub choose_margin: f64,
+    /// A result is accepted when its sampled error is below ε / `accept_margin`.
+    pub accept_margin: f64,
+    /// Evaluations per call at most (the last one is returned even if it misses ε).
+    pub max_tries: usize,
+    /// Check every `check_every`-th call only (1 = every call); unchecked calls reuse the choice.
+    pub check_every: usize,
+    /// Parallel mode of the evaluations and checks.
+    pub par: Par,
+}
+
+impl Default for TuneConfig {
+    fn default() -> Self {
+        Self {
+            n_check: 256,
+            choose_margin: 2.0,
+            accept_margin: 1.5,
+            max_tries: 4,
+            check_every: 1,
+            par: Par::Rayon,
+        }
+    }
+}
+
+/// The estimated achieved accuracy of one evaluation.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ErrorEstimate {
+    /// Relative L2 error of u on the sampled targets.
+    pub err_u: f64,
+    /// Relative L2 error (Frobenius) of ∇u, when the gradient was computed.
+    pub err_gradu: Option<f64>,
+    /// Number of sampled targets (0: this call was not checked and repeats the last estimate).
+    pub n_check: usize,
+    /// Whether the estimate is below the tolerance.
+    pub met: bool,
+    /// FMM evaluations this call needed.
+    pub tries: usize,
+    /// Time of the direct check (s).
+    pub t_check_s: f64,
+}
+
+impl ErrorEstimate {
+    /// The larger of the two errors.
+    pub fn max(&self) -> f64 {
+        self.err_u.max(self.err_gradu.unwrap_or(0.0))
+    }
+}
+
+const THETAS: [f64; 5] = [0.3, 0.4, 0.5, 0.6, 0.7];
+const LEAVES: [usize; 4] = [32, 64, 128, 256];
+/// Prior (a_u, a_∇u) and b: fitted to the bench rows of validation/README.md for smooth strengths
+/// (b ≈ 1.1–1.3, a ≈ ln 0.002 and ln 0.025) and made ~5× pessimistic for harder strengths.
+const PRIOR_A: [f64; 2] = [-4.5, -2.5];
+const PRIOR_B: f64 = 1.0;
+const B_RANGE: (f64, f64) = (0.4, 2.0);
+const RECORDS_KEPT: usize = 12;
+const FLOOR: f64 = 1e-16;
+
+/// One measured evaluation.
+#[derive(Clone, Copy, Debug)]
+struct Record {
+    x: f64,
+    ln_err: [f64; 2],
+    has_gradient: bool,
+}
+
+/// Dry-walk counts of one (θ, leaf) candidate.
+#[derive(Clone, Copy, Debug)]
+struct Counts {
+    theta: f64,
+    leaf: usize,
+    m2l: f64,
+    pairs: f64,
+    cells: f64,
+}
+
+/// Measured unit costs (s) on this machine: the microbenchmark's, times the ratios of measured to
+/// predicted thread time of the real evaluations (cache misses and gathers the microbenchmark
+/// does not see).
+#[derive(Clone, Copy, Debug)]
+struct UnitCosts {
+    pair: f64,
+    m2l_term: f64,
+    tensor_term: f64,
+    near_scale: f64,
+    far_scale: f64,
+}
+
+/// The state of tolerance mode, kept by the evaluator between calls.
+#[derive(Clone, Debug)]
+pub(crate) struct Tuner {
+    pub eps: f64,
+    pub config: TuneConfig,
+    records: Vec<Record>,
+    counts: Vec<Counts>,
+    counted_for: (usize, usize, bool),
+    costs: Option<(UnitCosts, bool)>,
+    good: Option<FmmParams>,
+    failed: Vec<FmmParams>,
+    calls: u64,
+    last: Option<ErrorEstimate>,
+}
+
+/// A scene as the tuner sees it.
+pub(crate) struct Problem<'a> {
+    pub sources: &'a Sources<'a>,
+    pub targets: &'a [Vec3],
+    pub output: Output,
+    pub max_depth: usize,
+}
+
+impl Tuner {
+    pub fn new(eps: f64, config: TuneConfig) -> Self {
+        Self {
+            eps,
+            config,
+            records: Vec::new(),
+            counts: Vec::new(),
+            counted_for: (0, 0, false),
+            costs: None,
+            good: None,
+            failed: Vec::new(),
+            calls: 0,
+            last: None,
+        }
+    }
+
+    /// Runs `evaluate` with chosen parameters until the sampled error meets the tolerance.
+    pub fn run<K: Kernel>(
+        &mut self,
+        kernel: &K,
+        problem: &Problem<'_>,
+        mut evaluate: impl FnMut(FmmParams, &mut Field) -> Stats,
+        field: &mut Field,
+    ) -> Result<(Stats, ErrorEstimate), crate::FmmError> {
+        self.calls += 1;
+        let gradient = problem.output.has_gradient();
+        let check_now = self.good.is_none() || (self.calls - 1).is_multiple_of(self.config.check_every.max(1) as u64);
+        if !check_now && let Some(params) = self.good {
+            let stats = evaluate(params, field);
+            let mut est = self.last.unwrap_or_default();
+            est.n_check = 0;
+            est.tries = 1;
+            est.t_check_s = 0.0;
+            return Ok((stats, est));
+        }
+        self.refresh_counts(kernel, problem);
+        let sample = self.sample(problem.targets.len());
+        let t0 = Instant::now();
+        let probe: Vec<Vec3> = sample.iter().map(|&i| problem.targets[i]).collect();
+        let reference = crate::direct::evaluate(
+            kernel,
+            problem.sources,
+            crate::Targets::Points(&probe),
+            problem.output,
+            self.config.par,
+        )?;
+        let t_check = t0.elapsed().as_secs_f64();
+        let mut tries = 0;
+        loop {
+            tries += 1;
+            let params = self.choose(gradient, problem.max_depth);
+            let stats = evaluate(params, field);
+            self.calibrate_costs(&stats);
+            let mut est = estimate(field, &sample, &reference, gradient);
+            est.tries = tries;
+            est.t_check_s = t_check;
+            self.record(params, &est, gradient);
+            let accepted = est.max() * self.config.accept_margin <= self.eps;
+            est.met = est.max() <= self.eps;
+            if accepted {
+                if self
+                    .good
+                    .is_none_or(|g| self.cost_of(&g, gradient) >= self.cost_of(&params, gradient))
+                {
+                    self.good = Some(params);
+                }
+            } else {
+                self.failed.push(params);
+                if self.good == Some(params) {
+                    self.good = None;
+                }
+            }
+            if accepted || tries >= self.config.max_tries.max(1) {
+                self.last = Some(est);
+                return Ok((stats, est));
+            }
+        }
+    }
+
+    /// Sampled target indices: a fresh seeded draw each call, so repeated calls see new targets.
+    fn sample(&self, n_targets: usize) -> Vec<usize> {
+        let m = self.config.n_check.min(n_targets);
+        if m == n_targets {
+            return (0..n_targets).collect();
+        }
+        let mut rng = SplitMix64::new(0x7013_u64 ^ self.calls.wrapping_mul(0x9E37_79B9));
+        (0..m).map(|_| (rng.next_u64() % n_targets as u64) as usize).collect()
+    }
+
+    fn record(&mut self, params: FmmParams, est: &ErrorEstimate, gradient: bool) {
+        let ln = |e: f64| e.max(FLOOR).ln();
+        self.records.push(Record {
+            x: (params.order as f64 + 1.0) * params.theta.ln(),
+            ln_err: [ln(est.err_u), ln(est.err_gradu.unwrap_or(FLOOR))],
+            has_gradient: gradient,
+        });
+        if self.records.len() > RECORDS_KEPT {
+            self.records.remove(0);
+        }
+    }
+
+    /// Fitted (a, b) of output `q` (0 = u, 1 = ∇u).
+    fn fit(&self, q: usize) -> (f64, f64) {
+        let pts: Vec<(f64, f64)> = self
+            .records
+            .iter()
+            .filter(|r| q == 0 || r.has_gradient)
+            .map(|r| (r.x, r.ln_err[q]))
+            .collect();
+        if pts.is_empty() {
+            return (PRIOR_A[q], PRIOR_B);
+        }
+        let n = pts.len() as f64;
+        let mx = pts.iter().map(|p| p.0).sum::<f64>() / n;
+        let my = pts.iter().map(|p| p.1).sum::<f64>() / n;
+        let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+        let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+        let b = if sxx > 0.25 {
+            (sxy / sxx).clamp(B_RANGE.0, B_RANGE.1)
+        } else {
+            PRIOR_B
+        };
+        (my - b * mx, b)
+    }
+
+    fn predict(&self, order: usize, theta: f64, gradient: bool) -> f64 {
+        let x = (order as f64 + 1.0) * theta.ln();
+        let (au, bu) = self.fit(0);
+        let mut e = (au + bu * x).exp();
+        if gradient {
+            let (ag, bg) = self.fit(1);
+            e = e.max((ag + bg * x).exp());
+        }
+        e
+    }
+
+    /// The cheapest candidate predicted to meet ε / choose_margin (the most accurate one if none).
+    fn choose(&self, gradient: bool, max_depth: usize) -> FmmParams {
+        let target = self.eps / self.config.choose_margin;
+        let mut best: Option<(f64, FmmParams)> = None;
+        for c in &self.counts {
+            for order in 0..=MAX_ORDER {
+                let params = FmmParams {
+                    order,
+                    theta: c.theta,
+                    leaf_size: c.leaf,
+                    max_depth,
+                    par: self.config.par,
+                };
+                if self.failed.contains(&params) || self.predict(order, c.theta, gradient) > target {
+                    continue;
+                }
+                let cost = self.cost(c, order, gradient);
+                if best.is_none_or(|(b, _)| cost < b) {
+                    best = Some((cost, params));
+                }
+                break; // higher orders at this (θ, leaf) only cost more
+            }
+        }
+        match (best, self.good) {
+            (Some((cost, params)), Some(good)) => {
+                if self.cost_of(&good, gradient) <= cost {
+                    good
+                } else {
+                    params
+                }
+            }
+            (Some((_, params)), None) => params,
+            (None, Some(good)) => good,
+            (None, None) => FmmParams {
+                order: MAX_ORDER,
+                theta: THETAS[0],
+                leaf_size: LEAVES[0],
+                max_depth,
+                par: self.config.par,
+            },
+        }
+    }
+
+    fn cost_of(&self, params: &FmmParams, gradient: bool) -> f64 {
+        self.counts
+            .iter()
+            .find(|c| same_candidate(c, params))
+            .map_or(f64::INFINITY, |c| self.cost(c, params.order, gradient))
+    }
+
+    /// Predicted thread time (s) of candidate `c` at `order`: (near, far).
+    fn cost_parts(&self, c: &Counts, order: usize) -> (f64, f64) {
+        let Some((u, _)) = self.costs else {
+            return (0.0, 0.0);
+        };
+        let (near, far) = raw_cost(&u, c.pairs, c.m2l, c.cells, order);
+        (near * u.near_scale, far * u.far_scale)
+    }
+
+    /// Predicted thread time (s) of candidate `c` at `order`.
+    fn cost(&self, c: &Counts, order: usize, _gradient: bool) -> f64 {
+        let (near, far) = self.cost_parts(c, order);
+        near + far
+    }
+
+    /// Rescales the unit costs so that they reproduce the thread times of evaluation `stats`
+    /// (geometric mean with the previous scale, to damp the machine's noise).
+    fn calibrate_costs(&mut self, stats: &Stats) {
+        let Some((u, g)) = self.costs.as_mut() else {
+            return;
+        };
+        let _ = g;
+        let cells = self
+            .counts
+            .iter()
+            .find(|c| same_candidate(c, &stats.params))
+            .map_or(0.0, |c| c.cells);
+        let (near, far) = raw_cost(
+            u,
+            stats.n_p2p_pairs as f64,
+            stats.n_m2l as f64,
+            cells,
+            stats.params.order,
+        );
+        let blend = |old: f64, measured: f64, predicted: f64| {
+            if predicted > 0.0 && measured > 0.0 {
+                (old * measured / predicted).sqrt().clamp(0.05, 20.0)
+            } else {
+                old
+            }
+        };
+        u.near_scale = blend(u.near_scale, stats.t_near_thread_s, near);
+        u.far_scale = blend(u.far_scale, stats.t_far_thread_s, far);
+    }
+
+    fn refresh_counts<K: Kernel>(&mut self, kernel: &K, problem: &Problem<'_>) {
+        let gradient = problem.output.has_gradient();
+        if self.costs.is_none_or(|(_, g)| g != gradient) {
+            self.costs = Some((measure_unit_costs(kernel, problem.sources, problem.output), gradient));
+        }
+        let (ns, nt) = (problem.sources.len(), problem.targets.len());
+        let (os, ot, _) = self.counted_for;
+        let similar = |a: usize, b: usize| (a as f64) <= 1.25 * b as f64 && (b as f64) <= 1.25 * a as f64;
+        if !self.counts.is_empty() && similar(ns, os) && similar(nt, ot) {
+            return;
+        }
+        let limits = TreeLimits {
+            leaf_size: LEAVES[0],
+            max_depth: problem.max_depth,
+        };
+        let mut src = Octree::default();
+        src.rebuild(problem.sources.positions, limits);
+        let mut tgt = Octree::default();
+        tgt.rebuild(problem.targets, limits);
+        let roots = task_roots(&tgt, 96);
+        let mut counts = Vec::new();
+        for &theta in &THETAS {
+            for &leaf in &LEAVES {
+                let walk = DryWalk {
+                    src: &src,
+                    tgt: &tgt,
+                    theta,
+                    leaf,
+                };
+                let per_task: Vec<(f64, f64)> = match self.config.par {
+                    Par::Seq => roots.iter().map(|&r| walk.count(r, 0)).collect(),
+                    Par::Rayon => roots.par_iter().map(|&r| walk.count(r, 0)).collect(),
+                };
+                let (m2l, pairs) = per_task.iter().fold((0.0, 0.0), |a, c| (a.0 + c.0, a.1 + c.1));
+                let cells = (effective_cells(&src, leaf) + effective_cells(&tgt, leaf)) as f64;
+                counts.push(Counts {
+                    theta,
+                    leaf,
+                    m2l,
+                    pairs,
+                    cells,
+                });
+            }
+        }
+        self.counts = counts;
+        self.counted_for = (ns, nt, gradient);
+        // Settings judged on another problem size are re-explored.
+        self.failed.clear();
+    }
+}
+
+/// Unscaled (near, far) thread time of `pairs` P2P pairs and `m2l` translations at `order`.
+fn raw_cost(u: &UnitCosts, pairs: f64, m2l: f64, cells: f64, order: usize) -> (f64, f64) {
+    let ncoef = n_coefficients(order) as f64;
+    let m2l_terms = m2l_term_count(order) as f64;
+    // M2L sums over all (a, b) with |a| + |b| ≤ p; the L2L shifts of the downward pass (inside the
+    // measured far time) have about a sixth of those terms per cell; the tensor recurrence is
+    // about (p + 1) operations per coefficient.
+    let shifts = cells * m2l_terms / 6.0;
+    let tensor = ncoef * (order as f64 + 1.0);
+    (
+        pairs * u.pair,
+        (m2l * m2l_terms + shifts) * u.m2l_term + m2l * tensor * u.tensor_term,
+    )
+}
+
+/// Number of (a, b) pairs with |a| + |b| ≤ p, i.e. the M2L's multiply-adds per channel: C(p+6, 6).
+fn m2l_term_count(p: usize) -> usize {
+    (1..=6).fold(1usize, |acc, i| acc * (p + i) / i)
+}
+
+/// Whether `c` counts the candidate `params` (θ values come from the same constant table).
+fn same_candidate(c: &Counts, params: &FmmParams) -> bool {
+    c.leaf == params.leaf_size && (c.theta - params.theta).abs() < 1e-12
+}
+
+fn effective_cells(tree: &Octree, leaf: usize) -> usize {
+    // A cell exists in the leaf-L tree when its parent has more than L points; count cells whose
+    // parent splits, plus the root.
+    let mut n = usize::from(!tree.cells.is_empty());
+    for c in &tree.cells {
+        if !c.is_leaf() && c.len() > leaf {
+            n += c.child_ids().len();
+        }
+    }
+    n
+}
+
+/// The traversal of `traversal.rs` without arithmetic, on trees whose cells with at most `leaf`
+/// points act as leaves.
+struct DryWalk<'a> {
+    src: &'a Octree,
+    tgt: &'a Octree,
+    theta: f64,
+    leaf: usize,
+}
+
+impl DryWalk<'_> {
+    fn count(&self, a: u32, b: u32) -> (f64, f64) {
+        let (ca, cb) = (&self.tgt.cells[a as usize], &self.src.cells[b as usize]);
+        let d2: f64 = (0..3).map(|k| (ca.center[k] - cb.center[k]).powi(2)).sum();
+        let reach = ca.radius + cb.radius;
+        let leaf_a = ca.is_leaf() || ca.len() <= self.leaf;
+        let leaf_b = cb.is_leaf() || cb.len() <= self.leaf;
+        if reach * reach < self.theta * self.theta * d2 {
+            (1.0, 0.0)
+        } else if leaf_a && leaf_b {
+            (0.0, (ca.len() * cb.len()) as f64)
+        } else if leaf_b || (!leaf_a && ca.radius >= cb.radius) {
+            ca.child_ids()
+                .iter()
+                .map(|&c| self.count(c, b))
+                .fold((0.0, 0.0), |x, y| (x.0 + y.0, x.1 + y.1))
+        } else {
+            cb.child_ids()
+                .iter()
+                .map(|&c| self.count(a, c))
+                .fold((0.0, 0.0), |x, y| (x.0 + y.0, x.1 + y.1))
+        }
+    }
+}
+
+/// Times the real P2P (in the requested output mode, on up to 2048 of the sources) and the M2L and
+/// tensor kernels at p = 8; the minimum of three repetitions.
+fn measure_unit_costs<K: Kernel>(kernel: &K, sources: &Sources<'_>, output: Output) -> UnitCosts {
+    let ns = sources.len().clamp(1, 2048);
+    let mut soa = SourceSoa::default();
+    let head = Sources {
+        positions: &sources.positions[..ns.min(sources.len())],
+        vortex: sources.vortex.map(|a| &a[..ns.min(a.len())]),
+        source: sources.source.map(|s| &s[..ns.min(s.len())]),
+        dipole: sources.dipole.map(|m| &m[..ns.min(m.len())]),
+    };
+    soa.fill(&head, None);
+    let mode = PairMode::new(&soa, output);
+    let n_t = 32;
+    let all = 0..soa.len();
+    let range = std::slice::from_ref(&all);
+    let best = |f: &mut dyn FnMut()| {
+        (0..3)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut acc = PointField::default();
+    let t_p2p = best(&mut || {
+        for i in 0..n_t {
+            let x = [0.37 * i as f64, 0.11, -0.23];
+            p2p(kernel, mode, &soa, range, x, &mut acc);
+        }
+    });
+    std::hint::black_box(&acc);
+    let p = 8;
+    let table = MultiIndexTable::new(p);
+    let n = table.len();
+    let m: Vec<Coef> = (0..n).map(|i| [1.0 / (i + 1) as f64; 4]).collect();
+    let mut l: Vec<Coef> = vec![[0.0; 4]; n];
+    let mut tensor = vec![0.0; n];
+    let mut scratch = TensorScratch::default();
+    let reps = 64;
+    let t_tensor = best(&mut || {
+        for i in 0..reps {
+            let d = [3.0 + 0.01 * i as f64, 1.0, 0.5];
+            scaled_derivative_tensor_into(kernel, &table, d, 1.0, &mut scratch, &mut tensor);
+        }
+    });
+    let t_m2l = best(&mut || {
+        for _ in 0..reps {
+            m2l(&table, &tensor, &m, &mut l);
+        }
+    });
+    std::hint::black_box(&l);
+    UnitCosts {
+        pair: (t_p2p / (n_t * soa.len().max(1)) as f64).max(1e-12),
+        m2l_term: (t_m2l / (reps * m2l_term_count(p)) as f64).max(1e-13),
+        tensor_term: (t_tensor / (reps * n * (p + 1)) as f64).max(1e-13),
+        near_scale: 1.0,
+        far_scale: 1.0,
+    }
+}
+
+/// Relative L2 errors of `field` at `sample` against `reference` (one entry per sampled target).
+fn estimate(field: &Field, sample: &[usize], reference: &Field, gradient: bool) -> ErrorEstimate {
+    let rel = |num: f64, den: f64| {
+        if den > 0.0 {
+            (num / den).sqrt()
+        } else if num > 0.0 {
+            f64::INFINITY
+        } else {
+            0.0
+        }
+    };
+    let (mut nu, mut du, mut ng, mut dg) = (0.0, 0.0, 0.0, 0.0);
+    for (k, &i) in sample.iter().enumerate() {
+        nu += (field.velocity[i] - reference.velocity[k]).norm_squared();
+        du += reference.velocity[k].norm_squared();
+        if gradient {
+            ng += (field.gradient[i] - reference.gradient[k]).norm_squared();
+            dg += reference.gradient[k].norm_squared();
+        }
+    }
+    ErrorEstimate {
+        err_u: rel(nu, du),
+        err_gradu: gradient.then(|| rel(ng, dg)),
+        n_check: sample.len(),
+        ..ErrorEstimate::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn m2l_term_count_is_the_binomial() {
+        // Brute-force count of pairs (a, b) of 3-multi-indices with |a| + |b| ≤ p.
+        for p in 0..6 {
+            let n3 = |d: usize| (d + 1) * (d + 2) / 2;
+            let brute: usize = (0..=p)
+                .map(|da| (0..=p - da).map(|db| n3(da) * n3(db)).sum::<usize>())
+                .sum();
+            assert_eq!(m2l_term_count(p), brute, "p = {p}");
+        }
+    }
+
+    #[test]
+    fn fit_recovers_a_line() {
+        let mut t = Tuner::new(1e-6, TuneConfig::default());
+        for (p, theta) in [(4, 0.5), (8, 0.5), (10, 0.4)] {
+            let x = (p as f64 + 1.0) * f64::ln(theta);
+            t.records.push(Record {
+                x,
+                ln_err: [-1.0 + 1.2 * x, 0.5 + 0.9 * x],
+                has_gradient: true,
+            });
+        }
+        let (a, b) = t.fit(0);
+        // Exact data on a line: least squares returns it to round-off.
+        assert!((a + 1.0).abs() < 1e-12 && (b - 1.2).abs() < 1e-12, "{a} {b}");
+        let (a, b) = t.fit(1);
+        assert!((a - 0.5).abs() < 1e-12 && (b - 0.9).abs() < 1e-12, "{a} {b}");
+    }
+}

@@ -1,0 +1,112 @@
+//! Tolerance mode: over the trade study's distributions and core sizes, the error achieved
+//! (measured here on every target against the full direct sum, not the engine's own sample) is at
+//! most the requested ε, for ε = 1e-3, 1e-6, 1e-9; the engine's estimate is reported; the choice is
+//! reused across calls.
+
+use vortex_fmm::testing::{Distribution, Strengths, cloud_with, rel_l2_mat, rel_l2_vec};
+use vortex_fmm::{Fmm, Gaussian, Images, Output, Par, Sources, Targets, Vec3, direct};
+
+/// Every combination of the list (27 cases at N = 4000). The engine accepts a result when
+/// its 256-target estimate is below ε/1.5; the true error can exceed the estimate by the sampling
+/// spread, so this test is the statistical evidence: over the 27 cases × 2 outputs the true error
+/// must never exceed ε (it is a strict check with no margin of its own).
+#[test]
+fn achieved_error_is_within_tolerance_over_distributions_and_core_sizes() {
+    let n = 4000;
+    let mut worst: f64 = 0.0;
+    for dist in [Distribution::Uniform, Distribution::Helix, Distribution::Sheet] {
+        let c = cloud_with(dist, n, 7, Strengths::Smooth);
+        let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
+        for sigma_over_h in [0.5, 1.0, 4.0] {
+            let kernel = Gaussian::new(sigma_over_h * c.h()).expect("valid");
+            let exact = direct::evaluate(
+                &kernel,
+                &sources,
+                Targets::Sources,
+                Output::VelocityGradient,
+                Par::Rayon,
+            )
+            .expect("valid");
+            for eps in [1e-3, 1e-6, 1e-9] {
+                let mut fmm =
+                    Fmm::with_tolerance(Gaussian::new(sigma_over_h * c.h()).expect("valid"), eps).expect("valid");
+                let (field, stats) = fmm
+                    .evaluate(&sources, Targets::Sources, Output::VelocityGradient)
+                    .expect("valid");
+                let eu = rel_l2_vec(&field.velocity, &exact.velocity);
+                let eg = rel_l2_mat(&field.gradient, &exact.gradient);
+                let est = stats.estimate.expect("tolerance mode reports an estimate");
+                let label = format!(
+                    "{} σ/h {sigma_over_h} ε {eps:e}: p {} θ {} leaf {}: true u {eu:.2e} ∇u {eg:.2e}, est {:.2e} / {:.2e}",
+                    dist.name(),
+                    stats.params.order,
+                    stats.params.theta,
+                    stats.params.leaf_size,
+                    est.err_u,
+                    est.err_gradu.unwrap_or(f64::NAN)
+                );
+                println!("{label}");
+                assert!(est.met, "{label}: estimate misses ε");
+                assert!(eu <= eps && eg <= eps, "{label}");
+                worst = worst.max(eu.max(eg) / eps);
+            }
+        }
+    }
+    println!("worst true error / ε = {worst:.3}");
+}
+
+#[test]
+fn choice_is_reused_and_estimates_follow_the_cloud() {
+    let c = cloud_with(Distribution::Helix, 3000, 3, Strengths::Smooth);
+    let mut fmm = Fmm::with_tolerance(Gaussian::new(c.h()).expect("valid"), 1e-6).expect("valid");
+    let mut x = c.positions.clone();
+    let mut chosen = Vec::new();
+    for step in 0..4 {
+        // A slowly moving cloud: a small rigid drift per call.
+        for p in &mut x {
+            *p += Vec3::new(1e-3, 0.0, 0.0);
+        }
+        let sources = Sources::new(&x).with_vortex(&c.alpha);
+        let (_, stats) = fmm
+            .evaluate(&sources, Targets::Sources, Output::Velocity)
+            .expect("valid");
+        let est = stats.estimate.expect("estimate");
+        assert!(est.met && est.n_check > 0, "step {step}: {est:?}");
+        chosen.push(stats.params);
+    }
+    // After the first calls the choice settles: the last two calls use the same setting.
+    assert_eq!(chosen[2], chosen[3], "{chosen:?}");
+}
+
+#[test]
+fn tolerance_mode_with_images_meets_the_tolerance() {
+    let c = cloud_with(Distribution::Sheet, 2000, 5, Strengths::Smooth);
+    let images = vortex_fmm::testing::images_around("rot:5", &c.positions).expect("valid");
+    let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
+    let kernel = Gaussian::new(c.h()).expect("valid");
+    let exact = direct::evaluate_with_images(
+        &kernel,
+        &sources,
+        Targets::Sources,
+        &images,
+        Output::VelocityGradient,
+        Par::Rayon,
+    )
+    .expect("valid");
+    let mut fmm = Fmm::with_tolerance(kernel, 1e-6).expect("valid");
+    let (field, stats) = fmm
+        .evaluate_with_images(&sources, Targets::Sources, &images, Output::VelocityGradient)
+        .expect("valid");
+    let eu = rel_l2_vec(&field.velocity, &exact.velocity);
+    let eg = rel_l2_mat(&field.gradient, &exact.gradient);
+    assert!(eu <= 1e-6 && eg <= 1e-6, "u {eu:e} ∇u {eg:e} ({:?})", stats.estimate);
+    assert_eq!(Images::none().len(), 1);
+}
+
+#[test]
+fn bad_tolerances_are_rejected() {
+    for eps in [0.0, -1e-3, 1.0, f64::NAN, f64::INFINITY] {
+        let err = Fmm::with_tolerance(Gaussian::new(0.1).expect("valid"), eps).expect_err("must be rejected");
+        assert!(err.to_string().contains("tolerance"), "{err}");
+    }
+}
