@@ -18,6 +18,11 @@
 //! * **Near field.** The direct sum ([`direct`]), vectorised, is also the test oracle.
 //! * **Parallelism.** Rayon over a fixed set of target subtrees: identical results for any thread
 //!   count ([`Par`]).
+//! * **Images.** Rotational, mirror and lattice copies of the sources ([`Images`]), with the
+//!   pseudovector rule det(R) R α for vortex strengths: one blade of a propeller plus Z − 1 copies.
+//! * **Tolerance mode.** [`Fmm::with_tolerance`] picks p, θ and the leaf size for a requested relative
+//!   error and reports its sampled estimate ([`tolerance`]).
+//! * **Pair sums.** Sums over neighbours within a cutoff, with images ([`pairs`]).
 //!
 //! ## Symbols
 //! | symbol | meaning |

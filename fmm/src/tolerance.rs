@@ -3,8 +3,8 @@
 //!
 //! * **Error model.** For the θ criterion the M2L truncation error falls geometrically in p at a
 //!   rate set by θ, so the relative L2 error of each output q (u, ∇u) is modelled as
-//!   ln ε_q = a_q + b_q (p + 1) ln θ. The prior (a_u = −4.5, a_∇u = −2.5, b = 1) is
-//!   pessimistic; every evaluation measures the error on a random sample of targets against the
+//!   ln ε_q = a_q + b_q (p + 1) ln θ. The prior (a_u = −5, a_∇u = −2.6, b = 1.1) is
+//!   pessimistic at the orders that matter; every evaluation measures the error on a random sample of targets against the
 //!   direct sum, and (a_q, b_q) are refitted by least squares on the recent measurements.
 //! * **Cost model.** The numbers of P2P pairs and M2L translations of every (θ, leaf) candidate are
 //!   counted by a dry dual-tree walk (no arithmetic) over one fine tree, whose cells with at most L
@@ -17,8 +17,10 @@
 //!   (time steps of a slowly changing cloud), re-explored when a cheaper candidate is predicted to
 //!   suffice and recounted when the numbers of sources or targets change by more than 25 %.
 //!
-//! The sampled error is a statistical estimate: with n_check = 256 targets its relative spread is a
-//! few tens of per cent on the test clouds, which `accept_margin` = 1.5 covers (see `tests/tolerance.rs`).
+//! The sampled error is a statistical estimate: per-target errors are heavy-tailed (a few targets next
+//! to the θ-criterion's worst cases carry much of the norm), so a 256-target estimate was seen 2× low
+//! on the helix. With n_check = 512 and `accept_margin` = 2 every one of the 27 test cases of
+//! `tests/tolerance.rs` meets ε; the check costs n_check·N pair evaluations (≈ 1–5 % of the FMM).
 
 use std::time::Instant;
 
@@ -66,9 +68,9 @@ pub struct TuneConfig {
 impl Default for TuneConfig {
     fn default() -> Self {
         Self {
-            n_check: 256,
-            choose_margin: 2.0,
-            accept_margin: 1.5,
+            n_check: 512,
+            choose_margin: 3.0,
+            accept_margin: 2.0,
             max_tries: 4,
             check_every: 1,
             par: Par::Rayon,
@@ -102,12 +104,15 @@ impl ErrorEstimate {
 
 const THETAS: [f64; 5] = [0.3, 0.4, 0.5, 0.6, 0.7];
 const LEAVES: [usize; 4] = [32, 64, 128, 256];
-/// Prior (a_u, a_∇u) and b: fitted to the bench rows of validation/README.md for smooth strengths
-/// (b ≈ 1.1–1.3, a ≈ ln 0.002 and ln 0.025) and made ~5× pessimistic for harder strengths.
-const PRIOR_A: [f64; 2] = [-4.5, -2.5];
-const PRIOR_B: f64 = 1.0;
+/// Prior (a_u, a_∇u) and b: fitted to the N = 1e5 bench rows of validation/README.md for smooth
+/// strengths (b ≈ 1.1–1.3, a ≈ ln 0.002 and ln 0.025), with a made about 3× pessimistic; at low
+/// orders the prior can be optimistic, which costs one more try on the first call.
+const PRIOR_A: [f64; 2] = [-5.0, -2.6];
+const PRIOR_B: f64 = 1.1;
 const B_RANGE: (f64, f64) = (0.4, 2.0);
 const RECORDS_KEPT: usize = 12;
+/// A cheaper candidate replaces the accepted setting only below this fraction of its cost.
+const SWITCH_GAIN: f64 = 0.85;
 const FLOOR: f64 = 1e-16;
 
 /// One measured evaluation.
@@ -324,7 +329,9 @@ impl Tuner {
         }
         match (best, self.good) {
             (Some((cost, params)), Some(good)) => {
-                if self.cost_of(&good, gradient) <= cost {
+                // Hysteresis: leave a setting that met ε only for a clear predicted gain, so the
+                // machine's timing noise does not make the choice flip between calls.
+                if self.cost_of(&good, gradient) * SWITCH_GAIN <= cost {
                     good
                 } else {
                     params

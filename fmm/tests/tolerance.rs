@@ -6,16 +6,19 @@
 use vortex_fmm::testing::{Distribution, Strengths, cloud_with, rel_l2_mat, rel_l2_vec};
 use vortex_fmm::{Fmm, Gaussian, Images, Output, Par, Sources, Targets, Vec3, direct};
 
-/// Every combination of the list (27 cases at N = 4000). The engine accepts a result when
-/// its 256-target estimate is below ε/1.5; the true error can exceed the estimate by the sampling
-/// spread, so this test is the statistical evidence: over the 27 cases × 2 outputs the true error
-/// must never exceed ε (it is a strict check with no margin of its own).
+/// Every combination of the list (27 cases at N = 4000, on two seeds). The engine accepts a
+/// result when its 512-target estimate is below ε/2; the true error can exceed the estimate by the
+/// sampling spread, so this test is the statistical evidence: over the 54 cases × 2 outputs the true
+/// error must never exceed ε (a strict check with no margin of its own).
 #[test]
 fn achieved_error_is_within_tolerance_over_distributions_and_core_sizes() {
     let n = 4000;
     let mut worst: f64 = 0.0;
-    for dist in [Distribution::Uniform, Distribution::Helix, Distribution::Sheet] {
-        let c = cloud_with(dist, n, 7, Strengths::Smooth);
+    for (dist, seed) in [Distribution::Uniform, Distribution::Helix, Distribution::Sheet]
+        .into_iter()
+        .flat_map(|d| [(d, 7), (d, 8)])
+    {
+        let c = cloud_with(dist, n, seed, Strengths::Smooth);
         let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
         for sigma_over_h in [0.5, 1.0, 4.0] {
             let kernel = Gaussian::new(sigma_over_h * c.h()).expect("valid");
