@@ -226,6 +226,11 @@ impl<K: Kernel> Fmm<K> {
             };
             (all.as_sources(), Targets::Points(points))
         };
+        let forest = (!trivial).then_some(Forest {
+            base: sources,
+            images,
+            targets_are_sources: matches!(targets, Targets::Sources),
+        });
         let t_replicate = start.elapsed().as_secs_f64();
         let Self {
             kernel,
@@ -238,6 +243,7 @@ impl<K: Kernel> Fmm<K> {
                 kernel,
                 params: *params,
                 ws,
+                forest,
             }
             .evaluate(&src, tgt, output, field)),
             Some(tuner) => {
@@ -260,6 +266,7 @@ impl<K: Kernel> Fmm<K> {
                                 kernel,
                                 params: chosen,
                                 ws,
+                                forest,
                             }
                             .evaluate(&src, tgt, output, field)
                         },
@@ -284,6 +291,17 @@ struct Run<'a, K: Kernel> {
     kernel: &'a K,
     params: FmmParams,
     ws: &'a mut Workspace,
+    /// With images: the source tree is a forest of transformed copies of the modelled part's tree.
+    forest: Option<Forest<'a>>,
+}
+
+/// The modelled part of an evaluation with images.
+#[derive(Clone, Copy)]
+struct Forest<'a> {
+    base: &'a Sources<'a>,
+    images: &'a Images,
+    /// The targets are the modelled sources themselves: their tree is the forest's first copy.
+    targets_are_sources: bool,
 }
 
 impl<K: Kernel> Run<'_, K> {
@@ -317,12 +335,27 @@ impl<K: Kernel> Run<'_, K> {
             leaf_size: self.params.leaf_size,
             max_depth: self.params.max_depth,
         };
-        self.ws.source_tree.rebuild(sources.positions, limits);
-        self.ws.soa.fill(sources, Some(&self.ws.source_tree.perm));
-        if let Targets::Points(points) = targets {
-            self.ws.target_tree.rebuild(points, limits);
+        let ws = &mut *self.ws;
+        match self.forest {
+            None => ws.source_tree.rebuild(sources.positions, limits),
+            Some(f) if f.targets_are_sources => {
+                ws.target_tree.rebuild(f.base.positions, limits);
+                ws.source_tree
+                    .forest(&ws.target_tree, f.images.transforms(), sources.positions);
+            }
+            Some(f) => {
+                ws.base_tree.rebuild(f.base.positions, limits);
+                ws.source_tree
+                    .forest(&ws.base_tree, f.images.transforms(), sources.positions);
+            }
         }
-        self.ws.length = expansion_length(&self.ws.source_tree, targets, &self.ws.target_tree);
+        ws.soa.fill(sources, Some(&ws.source_tree.perm));
+        if let Targets::Points(points) = targets
+            && !self.forest.is_some_and(|f| f.targets_are_sources)
+        {
+            ws.target_tree.rebuild(points, limits);
+        }
+        ws.length = expansion_length(&ws.source_tree, targets, &ws.target_tree);
     }
 
     fn upward_pass(&mut self, table: &MultiIndexTable) {
@@ -398,7 +431,7 @@ impl<K: Kernel> Run<'_, K> {
                 counts: Counts::default(),
             });
         }
-        let source_root = 0;
+        let source_roots = &ws.source_tree.roots;
         let down = Downward {
             tree: target_tree,
             table,
@@ -407,7 +440,9 @@ impl<K: Kernel> Run<'_, K> {
         };
         let counts = run(self.params.par, outputs, |mut out| {
             let t0 = Instant::now();
-            scene.interact(out.root, source_root, &mut out);
+            for &source_root in source_roots {
+                scene.interact(out.root, source_root, &mut out);
+            }
             let t1 = Instant::now();
             scene.near_field(&mut out);
             let t2 = Instant::now();

@@ -164,6 +164,7 @@ impl Images {
         let mut out = Self::none();
         for (a, &c) in vectors.iter().zip(counts) {
             check_direction(*a, "lattice vector")?;
+            check_point(*a * c as f64, "largest lattice offset")?;
             let c = c as i64;
             let row = Self {
                 transforms: std::iter::once(0)
@@ -369,6 +370,7 @@ mod tests {
         assert!(Images::rotational(3, Vec3::zeros(), Vec3::zeros()).is_err());
         assert!(Images::mirror(Vec3::new(f64::NAN, 0.0, 1.0), Vec3::zeros()).is_err());
         assert!(Images::lattice(&[Vec3::x()], &[1, 1]).is_err());
+        assert!(Images::lattice(&[Vec3::x() * 1e308], &[10]).is_err());
     }
 
     #[test]

@@ -12,6 +12,7 @@
 //! distance from that centre to one of its points (the r_A of the acceptance criterion).
 
 use crate::geom::Vec3;
+use crate::images::Transform;
 
 /// No child.
 const NO_CHILD: u32 = u32::MAX;
@@ -73,6 +74,8 @@ pub struct Octree {
     pub perm: Vec<u32>,
     /// Sorted coordinates, `sorted[d][i]` = coordinate d of point `perm[i]`.
     pub sorted: [Vec<f64>; 3],
+    /// Root cells: `[0]` for a tree, one per copy for a forest of image trees ([`Octree::forest`]).
+    pub roots: Vec<u32>,
     scratch: Vec<u32>,
 }
 
@@ -92,8 +95,46 @@ impl Octree {
         self.perm.clear();
         self.perm.extend(0..points.len() as u32);
         self.scratch.resize(points.len(), 0);
+        self.roots.clear();
         if !points.is_empty() {
             self.build_cell(points, 0, points.len(), 0, limits);
+            self.roots.push(0);
+        }
+        for d in 0..3 {
+            self.sorted[d].clear();
+            self.sorted[d].extend(self.perm.iter().map(|&i| points[i as usize][d]));
+        }
+    }
+
+    /// Rebuilds as a forest: one copy of `base` per transform, copy k holding points k·N.. of
+    /// `points` (the copy-major replication of `base`'s N points, see
+    /// [`Images::replicate_into`](crate::Images::replicate_into)). A copy's cells are `base`'s cells
+    /// with the centres mapped by its transform; radii and point membership are unchanged because
+    /// the transforms are isometries. So the modelled part keeps exactly the cells of `base`, and
+    /// when `base` is also the target tree its near field is the same as without images.
+    pub fn forest(&mut self, base: &Octree, transforms: &[Transform], points: &[Vec3]) {
+        let (n, nc) = (base.perm.len(), base.cells.len());
+        self.cells.clear();
+        self.perm.clear();
+        self.roots.clear();
+        for (k, t) in transforms.iter().enumerate() {
+            let (dp, dc) = ((k * n) as u32, (k * nc) as u32);
+            if nc > 0 {
+                self.roots.push(dc);
+            }
+            self.cells.extend(base.cells.iter().map(|c| {
+                let mut copy = *c;
+                copy.begin += dp;
+                copy.end += dp;
+                copy.subtree_end += dc;
+                for child in &mut copy.children[..c.n_children as usize] {
+                    *child += dc;
+                }
+                let x = t.point(Vec3::from(c.center));
+                copy.center = [x.x, x.y, x.z];
+                copy
+            }));
+            self.perm.extend(base.perm.iter().map(|&i| i + dp));
         }
         for d in 0..3 {
             self.sorted[d].clear();
@@ -189,7 +230,7 @@ pub fn task_roots(tree: &Octree, min_tasks: usize) -> Vec<u32> {
     if tree.cells.is_empty() {
         return Vec::new();
     }
-    let mut tasks = vec![0u32];
+    let mut tasks = tree.roots.clone();
     while tasks.len() < min_tasks {
         let Some((pos, _)) = tasks
             .iter()

@@ -13,6 +13,9 @@ use std::sync::Arc;
 pub struct Workspace {
     /// Tree over the sources.
     pub(crate) source_tree: Octree,
+    /// Tree over the modelled sources when images make the source tree a forest and the targets
+    /// are other points.
+    pub(crate) base_tree: Octree,
     /// Tree over explicit target points (unused when targets are the sources).
     pub(crate) target_tree: Octree,
     /// Sources in tree order.

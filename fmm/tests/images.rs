@@ -293,3 +293,43 @@ fn invalid_images_input_is_reported_before_work() {
         .expect_err("NaN must be rejected");
     assert!(err.to_string().contains("index 4"), "{err}");
 }
+
+#[test]
+fn images_at_explicit_targets_equal_replicated_direct_sum() {
+    // Targets other than the sources take the other forest path (a separate tree over the modelled
+    // sources, and one over the targets).
+    let scene = Scene::new(1200, 21, Vec3::new(1.2, 0.3, 0.0), 0.5);
+    let mut r = rng(22);
+    let probes = common::points_in_ball(&mut r, 700, Vec3::new(1.1, 0.3, 0.1), 0.7);
+    let (axis, origin) = (Vec3::z(), Vec3::zeros());
+    let images = Images::rotational(4, axis, origin)
+        .expect("valid")
+        .combine(&Images::mirror(Vec3::z(), Vec3::new(0.0, 0.0, -0.6)).expect("valid"));
+    let kernel = Gaussian::new(0.04).expect("valid");
+    let exact = direct::evaluate_with_images(
+        &kernel,
+        &scene.sources(),
+        Targets::Points(&probes),
+        &images,
+        Output::VelocityGradient,
+        Par::Rayon,
+    )
+    .expect("valid");
+    let params = FmmParams {
+        order: high_params_dipoles().order + 2,
+        ..high_params_dipoles()
+    };
+    let mut fmm = Fmm::new(kernel, params).expect("valid");
+    let (field, _) = fmm
+        .evaluate_with_images(
+            &scene.sources(),
+            Targets::Points(&probes),
+            &images,
+            Output::VelocityGradient,
+        )
+        .expect("valid");
+    // The same setting and bound as `check_images`.
+    let eu = rel_l2_vec(&field.velocity, &exact.velocity);
+    let eg = rel_l2_mat(&field.gradient, &exact.gradient);
+    assert!(eu < common::HIGH_TOL && eg < common::HIGH_TOL, "u {eu:e}, ∇u {eg:e}");
+}

@@ -131,7 +131,11 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                     } else {
                         None
                     };
-                    let gauss = time_setting(Gaussian::new(c.h()).map_err(|e| e.to_string())?, &sources, s, &check)?;
+                    let gaussian = Gaussian::new(c.h()).map_err(|e| e.to_string())?;
+                    // The Gaussian field differs from the singular one (its ∇u most of all), so its
+                    // error is measured against its own direct sum on the same targets.
+                    let gaussian_check = Check::new(&gaussian, &sources, &c.positions, 1000, 77)?;
+                    let gauss = time_setting(gaussian, &sources, s, &gaussian_check)?;
                     let ratio = t / their_t;
                     if n == *sizes.last().unwrap_or(&n) {
                         value = value.max(ratio);
