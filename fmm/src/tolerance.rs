@@ -3,8 +3,10 @@
 //!
 //! * **Error model.** For the θ criterion the M2L truncation error falls geometrically in p at a
 //!   rate set by θ, so the relative L2 error of each output q (u, ∇u) is modelled as
-//!   ln ε_q = a_q + b_q (p + 1) ln θ. The prior (a_u = −5, a_∇u = −2.6, b = 1.1) is
-//!   pessimistic at the orders that matter; every evaluation measures the error on a random sample of targets against the
+//!   ln ε_q = a_q + b_q x with x = (p − 2) ln θ. The shift by 2 orders is measured: at fixed p the
+//!   error depends on θ more weakly than the worst-case bound θ^(p+1) (p = 5, θ = 0.4 and p = 6,
+//!   θ = 0.5 give the same 4e-4 at N = 1e5), while at fixed θ it falls by about θ per order. The
+//!   prior (a_u = −6.5, a_∇u = −4, b = 1.1) is pessimistic for smooth strengths; every evaluation measures the error on a random sample of targets against the
 //!   direct sum, and (a_q, b_q) are refitted by least squares on the recent measurements.
 //! * **Cost model.** The numbers of P2P pairs and M2L translations of every (θ, leaf) candidate are
 //!   counted by a dry dual-tree walk (no arithmetic) over one fine tree, whose cells with at most L
@@ -105,9 +107,9 @@ impl ErrorEstimate {
 const THETAS: [f64; 5] = [0.3, 0.4, 0.5, 0.6, 0.7];
 const LEAVES: [usize; 4] = [32, 64, 128, 256];
 /// Prior (a_u, a_∇u) and b: fitted to the N = 1e5 bench rows of validation/README.md for smooth
-/// strengths (b ≈ 1.1–1.3, a ≈ ln 0.002 and ln 0.025), with a made about 3× pessimistic; at low
-/// orders the prior can be optimistic, which costs one more try on the first call.
-const PRIOR_A: [f64; 2] = [-5.0, -2.6];
+/// strengths (b ≈ 1.1, a_∇u ≈ −4.9 … −5.6), with a made about 2.5× pessimistic; for white-noise
+/// strengths the prior is optimistic, which costs one more try on the first call.
+const PRIOR_A: [f64; 2] = [-6.5, -4.0];
 const PRIOR_B: f64 = 1.1;
 const B_RANGE: (f64, f64) = (0.4, 2.0);
 const RECORDS_KEPT: usize = 12;
@@ -260,7 +262,7 @@ impl Tuner {
     fn record(&mut self, params: FmmParams, est: &ErrorEstimate, gradient: bool) {
         let ln = |e: f64| e.max(FLOOR).ln();
         self.records.push(Record {
-            x: (params.order as f64 + 1.0) * params.theta.ln(),
+            x: model_x(params.order, params.theta),
             ln_err: [ln(est.err_u), ln(est.err_gradu.unwrap_or(FLOOR))],
             has_gradient: gradient,
         });
@@ -294,7 +296,7 @@ impl Tuner {
     }
 
     fn predict(&self, order: usize, theta: f64, gradient: bool) -> f64 {
-        let x = (order as f64 + 1.0) * theta.ln();
+        let x = model_x(order, theta);
         let (au, bu) = self.fit(0);
         let mut e = (au + bu * x).exp();
         if gradient {
@@ -465,6 +467,11 @@ fn raw_cost(u: &UnitCosts, pairs: f64, m2l: f64, cells: f64, order: usize) -> (f
         pairs * u.pair,
         (m2l * m2l_terms + shifts) * u.m2l_term + m2l * tensor * u.tensor_term,
     )
+}
+
+/// The model's abscissa x = max(p − 2, 1/2) ln θ (see the module doc).
+fn model_x(order: usize, theta: f64) -> f64 {
+    (order as f64 - 2.0).max(0.5) * theta.ln()
 }
 
 /// Number of (a, b) pairs with |a| + |b| ≤ p, i.e. the M2L's multiply-adds per channel: C(p+6, 6).

@@ -117,12 +117,14 @@ struct Row {
     err: (f64, Option<f64>),
     est: Option<f64>,
     first_t_s: Option<f64>,
+    /// Tolerance mode: evaluations in the last call (a try that missed ε is repeated).
+    tries: Option<usize>,
 }
 
 impl Row {
     fn csv(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{:.6},{:.4e},{:.4e},{},{}\n",
+            "{},{},{},{},{},{},{},{},{:.6},{:.4e},{:.4e},{},{},{}\n",
             self.n,
             self.dist,
             self.sigma_over_h,
@@ -136,11 +138,13 @@ impl Row {
             self.err.1.unwrap_or(f64::NAN),
             self.est.map_or(String::new(), |e| format!("{e:.4e}")),
             self.first_t_s.map_or(String::new(), |t| format!("{t:.6}")),
+            self.tries.map_or(String::new(), |t| t.to_string()),
         )
     }
 }
 
-const CSV_HEADER: &str = "n,dist,sigma_over_h,mode,eps,order,theta,leaf,t_s,err_u,err_gradu,est_err,first_call_t_s\n";
+const CSV_HEADER: &str =
+    "n,dist,sigma_over_h,mode,eps,order,theta,leaf,t_s,err_u,err_gradu,est_err,first_call_t_s,tries\n";
 
 pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
     let dir = out_dir("fmm-tradeoff")?;
@@ -148,7 +152,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
     let mut csv = CSV_HEADER.to_string();
     let mut table = String::from(
         "| N | dist | σ/h | ε | best fixed (p, θ, leaf) | its time (s) | its error | tolerance mode (p, θ, leaf) | \
-         time (s) | first call (s) | achieved | ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         time (s) | tries | first call (s) | achieved | ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut worst_ratio: f64 = 0.0;
     let mut worst_err_over_eps: f64 = 0.0;
@@ -187,6 +191,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 err: check.errors(&field),
                 est: None,
                 first_t_s: None,
+                tries: None,
             });
         }
         for &eps in &g.eps {
@@ -222,7 +227,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
             let p = stats.params;
             writeln!(
                 table,
-                "| {:.0e} | {} | {} | {eps:.0e} | {} | {} | {} | {}, {}, {} | {:.3} | {:.3} | {:.1e} | {} |",
+                "| {:.0e} | {} | {} | {eps:.0e} | {} | {} | {} | {}, {}, {} | {:.3} | {} | {:.3} | {:.1e} | {} |",
                 g.n as f64,
                 g.dist.name(),
                 g.sigma_over_h,
@@ -233,6 +238,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 p.theta,
                 p.leaf_size,
                 stats.t_total_s,
+                stats.estimate.map_or(0, |e| e.tries),
                 first.unwrap_or(f64::NAN),
                 worst(err),
                 ratio.map_or("-".into(), |r| format!("{r:.2}")),
@@ -243,6 +249,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 "tol_order": p.order, "tol_theta": p.theta, "tol_leaf": p.leaf_size,
                 "tol_t_s": stats.t_total_s, "tol_first_call_t_s": first, "tol_err": worst(err),
                 "tol_est": stats.estimate.map(|e| e.max()),
+                "tol_tries": stats.estimate.map(|e| e.tries),
                 "best_fixed_t_s": best.map(|b| b.t_s), "ratio": ratio,
             }));
             rows.push(Row {
@@ -258,6 +265,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 err,
                 est: stats.estimate.map(|e| e.max()),
                 first_t_s: first,
+                tries: stats.estimate.map(|e| e.tries),
             });
         }
         for r in &rows {
