@@ -3,9 +3,12 @@
 //! round-off and equals the one-sided sum, and the extremes of DESIGN §4.6 work (coincident points,
 //! points on a line, N = 0 and 1, huge extents with tiny cutoffs, bad input, Seq = Rayon).
 
+mod common;
+
 use std::f64::consts::TAU;
 use std::ops::AddAssign;
 
+use common::pool;
 use vortex_fmm::pairs::{Symmetry, pair_exchange, pair_sum};
 use vortex_fmm::testing::{Distribution, SplitMix64, cloud};
 use vortex_fmm::{FmmError, Images, Par, Quantity, Transform, Vec3};
@@ -98,13 +101,6 @@ fn bitwise_eq(a: &[Vec3], b: &[Vec3]) -> bool {
         && a.iter()
             .zip(b)
             .all(|(x, y)| x.iter().zip(y.iter()).all(|(u, v)| u.to_bits() == v.to_bits()))
-}
-
-fn pool(n_threads: usize) -> rayon::ThreadPool {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(n_threads)
-        .build()
-        .expect("thread pool")
 }
 
 /// A uniform unit-cube cloud with σ = h/2 and cutoff 5σ: about 65 neighbours per particle and some

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{params_leaf, points_in_box, rng, scalars, vectors};
+use common::{params_leaf, points_in_box, pool, rng, scalars, vectors};
 use vortex_fmm::testing::{Distribution, cloud};
 use vortex_fmm::{
     Field, Fmm, FmmParams, Gaussian, Kernel, Output, Par, Singular, Sources, Stats, Targets, Vec3, direct,
@@ -14,13 +14,6 @@ use vortex_fmm::{
 const N: usize = 3000;
 const THREADS: [usize; 3] = [1, 2, 4];
 const GRAD: Output = Output::VelocityGradient;
-
-fn pool(n_threads: usize) -> rayon::ThreadPool {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(n_threads)
-        .build()
-        .expect("thread pool")
-}
 
 /// A clustered cloud with every strength kind, and separate targets.
 struct Scene {

@@ -218,3 +218,11 @@ pub fn permutation(rng: &mut StdRng, n: usize) -> Vec<usize> {
     }
     p
 }
+
+/// A rayon pool of `n_threads` threads (for the thread-count independence tests).
+pub fn pool(n_threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n_threads)
+        .build()
+        .expect("thread pool")
+}
