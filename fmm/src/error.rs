@@ -119,6 +119,12 @@ pub enum FmmError {
         /// The offending value.
         value: f64,
     },
+    /// A kernel name that is not one of the built-in kernels ([`crate::dynamic::KERNEL_NAMES`]).
+    #[error("unknown kernel {name:?}: choose one of singular, gaussian, rosenhead-moore, winckelmans-leonard")]
+    UnknownKernel {
+        /// The name given.
+        name: String,
+    },
     /// A requested feature is not available in this version.
     #[error("unsupported: {0}")]
     Unsupported(&'static str),

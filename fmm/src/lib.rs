@@ -56,6 +56,7 @@
 #![warn(missing_docs)]
 
 pub mod direct;
+pub mod dynamic;
 pub mod error;
 mod evaluate;
 pub mod expansion;

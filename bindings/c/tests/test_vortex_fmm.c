@@ -1,0 +1,299 @@
+/*
+ * Test of the C interface: the FMM and vfmm_direct against a direct Gaussian-kernel loop written
+ * here (velocity and gradient), images, tolerance mode, and every documented error code with its
+ * message. Exit status 0 when every check passes. Built and run by bindings/c/run_tests.sh.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "vortex_fmm.h"
+
+static int failures = 0;
+
+#define CHECK(cond, ...)                                      \
+    do {                                                      \
+        if (!(cond)) {                                        \
+            fprintf(stderr, "FAIL %s:%d: ", __FILE__, __LINE__); \
+            fprintf(stderr, __VA_ARGS__);                     \
+            fprintf(stderr, "\n");                            \
+            failures++;                                       \
+        }                                                     \
+    } while (0)
+
+/* A deterministic pseudo-random number in [0, 1) (64-bit LCG, top 53 bits). */
+static double rnd(unsigned long long *s) {
+    *s = *s * 6364136223846793005ULL + 1442695040888963407ULL;
+    return (double)(*s >> 11) / 9007199254740992.0;
+}
+
+/* The Gaussian kernel's D1 = G'/r and D2 = (1/r) dD1/dr, G = erf(r/(sqrt2 sigma))/(4 pi r):
+ * with rho = r/sigma and f = sqrt(2/pi) rho e^{-rho^2/2} - erf(rho/sqrt2), D1 = f/(4 pi r^3),
+ * f' = -sqrt(2/pi) rho^2/sigma e^{-rho^2/2}, D2 = (f' r - 3 f)/(4 pi r^5); at r = 0 the limit
+ * D1(0) = -sqrt(2/pi)/(12 pi sigma^3) (the self term of the gradient), D2 r = 0. */
+static void gaussian_d(double r, double sigma, double *d1, double *d2) {
+    const double c = sqrt(2.0 / M_PI), inv4pi = 1.0 / (4.0 * M_PI);
+    if (r == 0.0) {
+        *d1 = -c / (12.0 * M_PI * sigma * sigma * sigma);
+        *d2 = 0.0;
+        return;
+    }
+    double rho = r / sigma, e = exp(-0.5 * rho * rho);
+    double f = c * rho * e - erf(rho / sqrt(2.0));
+    double fp = -c * rho * rho / sigma * e;
+    *d1 = inv4pi * f / (r * r * r);
+    *d2 = inv4pi * (fp * r - 3.0 * f) / (r * r * r * r * r);
+}
+
+/* u_i = D1 (r x a)_i, du_i/dx_j = D2 r_j (r x a)_i + D1 eps_ijl a_l, r = target - particle. */
+static void direct_loop(size_t n, const double *x, const double *a, double sigma, size_t m,
+                        const double *t, double *u, double *g) {
+    for (size_t k = 0; k < m; k++) {
+        double uk[3] = {0, 0, 0}, gk[9] = {0};
+        for (size_t p = 0; p < n; p++) {
+            double r[3] = {t[3 * k] - x[3 * p], t[3 * k + 1] - x[3 * p + 1], t[3 * k + 2] - x[3 * p + 2]};
+            double rn = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), d1, d2;
+            gaussian_d(rn, sigma, &d1, &d2);
+            const double *al = a + 3 * p;
+            double rxa[3] = {r[1] * al[2] - r[2] * al[1], r[2] * al[0] - r[0] * al[2], r[0] * al[1] - r[1] * al[0]};
+            /* e[3i + j] = eps_ijl a_l */
+            double e[9] = {0, al[2], -al[1], -al[2], 0, al[0], al[1], -al[0], 0};
+            for (int i = 0; i < 3; i++) {
+                uk[i] += d1 * rxa[i];
+                for (int j = 0; j < 3; j++) gk[3 * i + j] += d2 * r[j] * rxa[i] + d1 * e[3 * i + j];
+            }
+        }
+        memcpy(u + 3 * k, uk, sizeof uk);
+        memcpy(g + 9 * k, gk, sizeof gk);
+    }
+}
+
+static double rel_l2(size_t len, const double *a, const double *b) {
+    double num = 0, den = 0;
+    for (size_t i = 0; i < len; i++) {
+        num += (a[i] - b[i]) * (a[i] - b[i]);
+        den += b[i] * b[i];
+    }
+    return sqrt(num / den);
+}
+
+/* A thin vortex ring (R = 1) of n particles with a random spread in its core, Gamma = 1. */
+static void ring(size_t n, double *x, double *a, unsigned long long seed) {
+    for (size_t p = 0; p < n; p++) {
+        double phi = 2.0 * M_PI * (p + 0.5) / n;
+        double dr = 0.05 * (rnd(&seed) - 0.5), dz = 0.05 * (rnd(&seed) - 0.5);
+        x[3 * p] = (1.0 + dr) * cos(phi);
+        x[3 * p + 1] = (1.0 + dr) * sin(phi);
+        x[3 * p + 2] = dz;
+        double ds = 2.0 * M_PI / n;
+        a[3 * p] = -sin(phi) * ds;
+        a[3 * p + 1] = cos(phi) * ds;
+        a[3 * p + 2] = 0.0;
+    }
+}
+
+static void test_fmm_against_c_loop(void) {
+    const size_t n = 3000;
+    const double sigma = 0.02;
+    double *x = malloc(3 * n * sizeof *x), *a = malloc(3 * n * sizeof *a);
+    double *u = malloc(3 * n * sizeof *u), *g = malloc(9 * n * sizeof *g);
+    double *ur = malloc(3 * n * sizeof *u), *gr = malloc(9 * n * sizeof *g);
+    double *ud = malloc(3 * n * sizeof *u), *gd = malloc(9 * n * sizeof *g);
+    ring(n, x, a, 1);
+    direct_loop(n, x, a, sigma, n, x, ur, gr);
+
+    /* vfmm_direct is the same sum in another order with a vectorised erf: round-off, 1e-11. */
+    int st = vfmm_direct(VFMM_KERNEL_GAUSSIAN, sigma, 0, n, x, a, NULL, NULL, n, NULL, NULL, ud, gd);
+    CHECK(st == VFMM_OK, "vfmm_direct: %s", vfmm_last_error());
+    CHECK(rel_l2(3 * n, ud, ur) < 1e-11, "direct u: %g", rel_l2(3 * n, ud, ur));
+    CHECK(rel_l2(9 * n, gd, gr) < 1e-11, "direct grad u: %g", rel_l2(9 * n, gd, gr));
+
+    /* p = 12, theta = 0.4: measured errors about 1e-9 (u) and 1e-8 (grad u) on this ring; 1e-6
+     * has a wide margin and fails any wrong layout or sign (errors of order one). */
+    vfmm_options o = vfmm_default_options();
+    o.order = 12;
+    o.theta = 0.4;
+    vfmm_fmm *fmm = NULL;
+    st = vfmm_create(VFMM_KERNEL_GAUSSIAN, sigma, &o, &fmm);
+    CHECK(st == VFMM_OK && fmm != NULL, "create: %s", vfmm_last_error());
+    st = vfmm_evaluate(fmm, n, x, a, NULL, NULL, n, NULL, NULL, u, g);
+    CHECK(st == VFMM_OK, "evaluate: %s", vfmm_last_error());
+    double eu = rel_l2(3 * n, u, ur), eg = rel_l2(9 * n, g, gr);
+    printf("FMM p=12 theta=0.4 vs C loop, n=%zu: err u %.2e, err grad u %.2e\n", n, eu, eg);
+    CHECK(eu < 1e-6 && eg < 1e-6, "fmm errors %g %g", eu, eg);
+    vfmm_stats s;
+    CHECK(vfmm_last_stats(fmm, &s) == VFMM_OK && s.order == 12 && s.n_m2l > 0 && s.est_met == -1,
+          "stats order %d m2l %llu", s.order, (unsigned long long)s.n_m2l);
+
+    /* Velocity only: same velocity bits as with the gradient (the gradient is extra work only). */
+    double *u2 = malloc(3 * n * sizeof *u2);
+    st = vfmm_evaluate(fmm, n, x, a, NULL, NULL, n, NULL, NULL, u2, NULL);
+    CHECK(st == VFMM_OK, "evaluate u only: %s", vfmm_last_error());
+    CHECK(rel_l2(3 * n, u2, u) < 1e-14, "velocity-only differs: %g", rel_l2(3 * n, u2, u));
+
+    /* Explicit targets: a few points off the ring, against the loop. */
+    double t[6] = {0.0, 0.0, 0.0, 1.2, 0.1, 0.3}, ut[6], gt[18], utr[6], gtr[18];
+    direct_loop(n, x, a, sigma, 2, t, utr, gtr);
+    st = vfmm_evaluate(fmm, n, x, a, NULL, NULL, 2, t, NULL, ut, gt);
+    CHECK(st == VFMM_OK && rel_l2(6, ut, utr) < 1e-6 && rel_l2(18, gt, gtr) < 1e-6, "targets: %g %g",
+          rel_l2(6, ut, utr), rel_l2(18, gt, gtr));
+    /* At the ring's centre u_z = Gamma/(2R) = 0.5 for a thin ring; the random 5 % spread of the
+     * core makes it 0.5001 with an in-plane part of about 1e-4, so 0.01 and 1e-3. */
+    CHECK(fabs(ut[2] - 0.5) < 0.01 && fabs(ut[0]) < 1e-3 && fabs(ut[1]) < 1e-3, "centre velocity %g %g %g", ut[0], ut[1], ut[2]);
+
+    /* Tolerance mode meets its tolerance (measured, against the loop). */
+    vfmm_options ot = vfmm_default_options();
+    ot.tol = 1e-6;
+    vfmm_fmm *ft = NULL;
+    CHECK(vfmm_create(VFMM_KERNEL_GAUSSIAN, sigma, &ot, &ft) == VFMM_OK, "create tol: %s", vfmm_last_error());
+    CHECK(vfmm_evaluate(ft, n, x, a, NULL, NULL, n, NULL, NULL, u, g) == VFMM_OK, "evaluate tol");
+    CHECK(vfmm_last_stats(ft, &s) == VFMM_OK && s.est_met == 1 && s.est_err_u <= 1e-6 && s.est_err_gradu <= 1e-6,
+          "tol stats met %d %g %g", s.est_met, s.est_err_u, s.est_err_gradu);
+    eu = rel_l2(3 * n, u, ur);
+    eg = rel_l2(9 * n, g, gr);
+    printf("tolerance 1e-6: chose p=%d theta=%.2f leaf=%d, err u %.2e, err grad u %.2e\n", s.order, s.theta,
+           s.leaf_size, eu, eg);
+    CHECK(eu <= 1e-6 && eg <= 1e-6, "tolerance errors %g %g", eu, eg);
+    vfmm_free(ft);
+    vfmm_free(fmm);
+    free(x), free(a), free(u), free(g), free(ur), free(gr), free(ud), free(gd), free(u2);
+}
+
+static void test_images(void) {
+    /* A 1/5 sector of a five-blade-like arrangement: the direct sum with rot:5 images against the
+     * loop over replicated particles (round-off), and the FMM at p = 14, theta = 0.4 (measured
+     * about 2e-8 / 5e-8) against it, to 1e-6. */
+    const size_t n = 400;
+    double x[3 * 400], a[3 * 400], xs[5 * 3 * 400], as[5 * 3 * 400];
+    unsigned long long seed = 11;
+    for (size_t p = 0; p < n; p++) {
+        double r = 0.3 + 0.7 * rnd(&seed), phi = 0.4 * rnd(&seed), z = 0.2 * rnd(&seed);
+        x[3 * p] = r * cos(phi), x[3 * p + 1] = r * sin(phi), x[3 * p + 2] = z;
+        for (int k = 0; k < 3; k++) a[3 * p + k] = 1e-3 * (rnd(&seed) - 0.5);
+    }
+    for (int c = 0; c < 5; c++) {
+        double ang = 2.0 * M_PI * c / 5, co = cos(ang), si = sin(ang);
+        for (size_t p = 0; p < n; p++) {
+            double *xo = xs + 3 * (c * n + p), *ao = as + 3 * (c * n + p);
+            xo[0] = co * x[3 * p] - si * x[3 * p + 1], xo[1] = si * x[3 * p] + co * x[3 * p + 1], xo[2] = x[3 * p + 2];
+            ao[0] = co * a[3 * p] - si * a[3 * p + 1], ao[1] = si * a[3 * p] + co * a[3 * p + 1], ao[2] = a[3 * p + 2];
+        }
+    }
+    const double axis[3] = {0, 0, 1}, origin[3] = {0, 0, 0};
+    vfmm_images *im = NULL;
+    CHECK(vfmm_images_rotational(5, axis, origin, &im) == VFMM_OK && vfmm_images_len(im) == 5, "images");
+    static double ur[3 * 400], gr[9 * 400], u[3 * 400], g[9 * 400], ud[3 * 400], gd[9 * 400];
+    direct_loop(5 * n, xs, as, 0.03, n, x, ur, gr);
+    CHECK(vfmm_direct(VFMM_KERNEL_GAUSSIAN, 0.03, 1, n, x, a, NULL, NULL, n, NULL, im, ud, gd) == VFMM_OK, "direct images");
+    CHECK(rel_l2(3 * n, ud, ur) < 1e-11 && rel_l2(9 * n, gd, gr) < 1e-11, "direct images %g %g", rel_l2(3 * n, ud, ur),
+          rel_l2(9 * n, gd, gr));
+    vfmm_options o = vfmm_default_options();
+    o.order = 14, o.theta = 0.4, o.threads = 2;
+    vfmm_fmm *fmm = NULL;
+    CHECK(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.03, &o, &fmm) == VFMM_OK, "create");
+    CHECK(vfmm_evaluate(fmm, n, x, a, NULL, NULL, n, NULL, im, u, g) == VFMM_OK, "evaluate images: %s", vfmm_last_error());
+    printf("rot:5 images, n=%zu: err u %.2e, err grad u %.2e\n", n, rel_l2(3 * n, u, ur), rel_l2(9 * n, g, gr));
+    CHECK(rel_l2(3 * n, u, ur) < 1e-6 && rel_l2(9 * n, g, gr) < 1e-6, "fmm images");
+    /* mirror + rotation combined: 10 copies. */
+    const double nz[3] = {0, 0, 1};
+    vfmm_images *mir = NULL, *both = NULL;
+    CHECK(vfmm_images_mirror(nz, origin, &mir) == VFMM_OK, "mirror");
+    CHECK(vfmm_images_combine(im, mir, &both) == VFMM_OK && vfmm_images_len(both) == 10, "combine");
+    const double lv[3] = {5, 0, 0};
+    const int32_t lc[1] = {2};
+    vfmm_images *lat = NULL;
+    CHECK(vfmm_images_lattice(1, lv, lc, &lat) == VFMM_OK && vfmm_images_len(lat) == 5, "lattice");
+    vfmm_images_free(lat);
+    vfmm_images_free(both);
+    vfmm_images_free(mir);
+    vfmm_images_free(im);
+    vfmm_free(fmm);
+}
+
+/* Each error: its documented code, a message naming the problem, and untouched outputs. */
+static void expect(int got, int code, const char *needle, const char *what) {
+    CHECK(got == code, "%s: status %s, expected %s", what, vfmm_status_name(got), vfmm_status_name(code));
+    CHECK(strstr(vfmm_last_error(), needle) != NULL, "%s: message \"%s\" lacks \"%s\"", what, vfmm_last_error(), needle);
+}
+
+static void test_errors(void) {
+    double x[6] = {0, 0, 0, 1, 0, 0}, a[6] = {0, 0, 1, 0, 0, 1}, u[6] = {42, 42, 42, 42, 42, 42};
+    vfmm_fmm *fmm = NULL;
+    expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, -1.0, NULL, &fmm), VFMM_ERR_INVALID_CORE_SIZE,
+           "invalid core size -1", "negative sigma");
+    CHECK(fmm == NULL, "handle written on error");
+    expect(vfmm_create(VFMM_KERNEL_ROSENHEAD_MOORE, NAN, NULL, &fmm), VFMM_ERR_INVALID_CORE_SIZE, "core size",
+           "NaN delta");
+    expect(vfmm_create(9, 1.0, NULL, &fmm), VFMM_ERR_UNKNOWN_KERNEL, "unknown kernel code 9", "kernel 9");
+    vfmm_options o = vfmm_default_options();
+    o.order = 99;
+    expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, &o, &fmm), VFMM_ERR_INVALID_PARAMS, "expansion order 99", "order");
+    o = vfmm_default_options();
+    o.theta = 1.5;
+    expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, &o, &fmm), VFMM_ERR_INVALID_PARAMS, "theta", "theta");
+    o = vfmm_default_options();
+    o.tol = 2.0;
+    expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, &o, &fmm), VFMM_ERR_INVALID_PARAMS, "tolerance", "tol");
+    o = vfmm_default_options();
+    o.threads = -1;
+    expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, &o, &fmm), VFMM_ERR_INVALID_PARAMS, "threads", "threads");
+    expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, NULL, NULL), VFMM_ERR_NULL_POINTER, "out is NULL", "out NULL");
+
+    CHECK(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, NULL, &fmm) == VFMM_OK, "create");
+    CHECK(strcmp(vfmm_last_error(), "") == 0, "message not cleared after success");
+    double bad[6] = {0, 0, 0, 1, NAN, 0};
+    expect(vfmm_evaluate(fmm, 2, bad, a, NULL, NULL, 2, NULL, NULL, u, NULL), VFMM_ERR_NON_FINITE,
+           "non-finite source position at index 1", "NaN position");
+    CHECK(u[0] == 42 && u[5] == 42, "output written on error");
+    double bada[6] = {0, 0, 1, INFINITY, 0, 1};
+    expect(vfmm_evaluate(fmm, 2, x, bada, NULL, NULL, 2, NULL, NULL, u, NULL), VFMM_ERR_NON_FINITE,
+           "non-finite vortex strength at index 1", "inf strength");
+    double badt[3] = {0, NAN, 0};
+    expect(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 1, badt, NULL, u, NULL), VFMM_ERR_NON_FINITE,
+           "non-finite target position at index 0", "NaN target");
+    expect(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 3, NULL, NULL, u, NULL), VFMM_ERR_LENGTH_MISMATCH, "m = 3",
+           "m != n");
+    expect(vfmm_evaluate(fmm, 2, NULL, a, NULL, NULL, 2, NULL, NULL, u, NULL), VFMM_ERR_NULL_POINTER,
+           "positions is NULL", "positions NULL");
+    expect(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 2, NULL, NULL, NULL, NULL), VFMM_ERR_NULL_POINTER,
+           "velocity is NULL", "velocity NULL");
+    expect(vfmm_evaluate(NULL, 2, x, a, NULL, NULL, 2, NULL, NULL, u, NULL), VFMM_ERR_NULL_POINTER, "fmm is NULL",
+           "handle NULL");
+    CHECK(u[0] == 42 && u[5] == 42, "output written on error");
+    vfmm_stats s;
+    expect(vfmm_last_stats(fmm, &s), VFMM_ERR_INVALID_PARAMS, "no evaluation yet", "stats before evaluate");
+
+    /* The handle still works after errors, and n = 0 is a valid empty problem. */
+    CHECK(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 2, NULL, NULL, u, NULL) == VFMM_OK, "after errors");
+    CHECK(u[1] != 42, "no output after success");
+    CHECK(vfmm_evaluate(fmm, 0, NULL, NULL, NULL, NULL, 0, NULL, NULL, NULL, NULL) == VFMM_OK, "empty: %s",
+          vfmm_last_error());
+
+    const double zero[3] = {0, 0, 0}, z1[3] = {0, 0, 1};
+    vfmm_images *im = NULL;
+    expect(vfmm_images_rotational(0, z1, zero, &im), VFMM_ERR_INVALID_IMAGES, "invalid images", "Z = 0");
+    expect(vfmm_images_rotational(3, zero, zero, &im), VFMM_ERR_INVALID_IMAGES, "invalid images", "zero axis");
+    expect(vfmm_images_mirror(zero, zero, &im), VFMM_ERR_INVALID_IMAGES, "invalid images", "zero normal");
+    const int32_t neg[1] = {-1};
+    expect(vfmm_images_lattice(1, z1, neg, &im), VFMM_ERR_INVALID_IMAGES, "negative", "negative count");
+    expect(vfmm_images_rotational(3, NULL, zero, &im), VFMM_ERR_NULL_POINTER, "axis is NULL", "axis NULL");
+    CHECK(im == NULL, "image handle written on error");
+    CHECK(strcmp(vfmm_status_name(VFMM_ERR_NON_FINITE), "VFMM_ERR_NON_FINITE") == 0, "status name");
+    CHECK(strcmp(vfmm_version(), "0.1.0") == 0, "version %s", vfmm_version());
+    vfmm_free(fmm);
+    vfmm_free(NULL);
+    vfmm_images_free(NULL);
+}
+
+int main(void) {
+    test_fmm_against_c_loop();
+    test_images();
+    test_errors();
+    if (failures) {
+        fprintf(stderr, "%d check(s) failed\n", failures);
+        return 1;
+    }
+    printf("all C interface checks passed\n");
+    return 0;
+}

@@ -1,0 +1,545 @@
+//! The Python module `vortex_fmm`: the vortex-fmm engine for numpy arrays (PyO3).
+//!
+//! Velocity u and velocity gradient ∇u (`g[n, i, j] = ∂u_i/∂x_j`) of vortex particles (strengths
+//! α), point sources and dipoles, by the FMM or by the direct sum, with images and tolerance mode;
+//! the maths is that of the Rust crate (see its documentation). Arrays of shape (N, 3) that are
+//! C-contiguous float64 are read in place; anything else array-like is converted once. The GIL is
+//! released while the engine runs. Errors are Python exceptions derived from `FmmError`
+//! (a `ValueError`), with the engine's own message.
+#![deny(unsafe_code)]
+
+use numpy::ndarray::{Array2, Array3};
+use numpy::{AllowTypeChange, IntoPyArray, PyArray2, PyArray3, PyArrayLike1, PyArrayLike2, PyUntypedArrayMethods};
+use pyo3::create_exception;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use vortex_fmm::dynamic::{AnyFmm, KernelSpec, direct_evaluate};
+use vortex_fmm::{Accuracy, Field, FmmParams, Mat3, Output, Par, Sources, Stats, Targets, Vec3};
+
+create_exception!(
+    vortex_fmm,
+    FmmError,
+    PyValueError,
+    "Base class of every error of vortex_fmm (a ValueError): bad input is reported, never computed."
+);
+create_exception!(
+    vortex_fmm,
+    NonFiniteError,
+    FmmError,
+    "A NaN or infinite value in an input array."
+);
+create_exception!(
+    vortex_fmm,
+    InvalidCoreSizeError,
+    FmmError,
+    "A mollified kernel's core size is missing, not finite or not > 0."
+);
+create_exception!(
+    vortex_fmm,
+    LengthMismatchError,
+    FmmError,
+    "Strength arrays whose length differs from the number of positions."
+);
+create_exception!(
+    vortex_fmm,
+    ShapeError,
+    FmmError,
+    "An array of the wrong shape (points and vectors are (N, 3), scalar strengths (N,))."
+);
+create_exception!(
+    vortex_fmm,
+    InvalidParamsError,
+    FmmError,
+    "Invalid FMM parameters (order, theta, leaf size, tolerance, threads)."
+);
+create_exception!(
+    vortex_fmm,
+    InvalidImagesError,
+    FmmError,
+    "An image set that cannot be built."
+);
+create_exception!(
+    vortex_fmm,
+    UnknownKernelError,
+    FmmError,
+    "A kernel name that is not built in."
+);
+
+/// The engine's error as the matching Python exception, with the engine's message.
+fn to_py(e: vortex_fmm::FmmError) -> PyErr {
+    use vortex_fmm::FmmError as E;
+    let msg = e.to_string();
+    match e {
+        E::NonFinite { .. } => NonFiniteError::new_err(msg),
+        E::InvalidCoreSize { .. } => InvalidCoreSizeError::new_err(msg),
+        E::LengthMismatch { .. } => LengthMismatchError::new_err(msg),
+        E::InvalidParams(_) | E::InvalidCutoff { .. } => InvalidParamsError::new_err(msg),
+        E::InvalidImages(_) => InvalidImagesError::new_err(msg),
+        E::UnknownKernel { .. } => UnknownKernelError::new_err(msg),
+        _ => FmmError::new_err(msg),
+    }
+}
+
+/// An (N, 3) float64 array, borrowed in place when it is C-contiguous, else copied once.
+struct Vectors<'py> {
+    array: PyArrayLike2<'py, f64, AllowTypeChange>,
+    copy: Option<Vec<f64>>,
+}
+
+impl<'py> Vectors<'py> {
+    fn extract(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<Self> {
+        let array: PyArrayLike2<'py, f64, AllowTypeChange> = obj
+            .extract()
+            .map_err(|_| ShapeError::new_err(format!("{name} must be a 2-D array of shape (N, 3) of real numbers")))?;
+        let shape = array.shape();
+        if shape[1] != 3 {
+            return Err(ShapeError::new_err(format!(
+                "{name} has shape ({}, {}); expected (N, 3), one row (x, y, z) per point",
+                shape[0], shape[1]
+            )));
+        }
+        // `as_slice` also accepts Fortran order, which is not (x, y, z) rows: test C order.
+        let copy = (!array.is_c_contiguous()).then(|| array.as_array().iter().copied().collect());
+        Ok(Self { array, copy })
+    }
+
+    fn optional(name: &str, obj: Option<&Bound<'py, PyAny>>) -> PyResult<Option<Self>> {
+        obj.filter(|o| !o.is_none()).map(|o| Self::extract(name, o)).transpose()
+    }
+
+    fn as_vec3(&self) -> &[Vec3] {
+        let flat: &[f64] = match &self.copy {
+            Some(v) => v,
+            None => self.array.as_slice().expect("checked contiguous at extraction"),
+        };
+        bytemuck::cast_slice(flat)
+    }
+}
+
+/// An (N,) float64 array, borrowed in place when contiguous, else copied once.
+struct Scalars<'py> {
+    array: PyArrayLike1<'py, f64, AllowTypeChange>,
+    copy: Option<Vec<f64>>,
+}
+
+impl<'py> Scalars<'py> {
+    fn optional(name: &str, obj: Option<&Bound<'py, PyAny>>) -> PyResult<Option<Self>> {
+        let Some(obj) = obj.filter(|o| !o.is_none()) else {
+            return Ok(None);
+        };
+        let array: PyArrayLike1<'py, f64, AllowTypeChange> = obj
+            .extract()
+            .map_err(|_| ShapeError::new_err(format!("{name} must be a 1-D array of shape (N,) of real numbers")))?;
+        // `as_slice` also accepts Fortran order, which is not (x, y, z) rows: test C order.
+        let copy = (!array.is_c_contiguous()).then(|| array.as_array().iter().copied().collect());
+        Ok(Some(Self { array, copy }))
+    }
+
+    fn as_slice(&self) -> &[f64] {
+        match &self.copy {
+            Some(v) => v,
+            None => self.array.as_slice().expect("checked contiguous at extraction"),
+        }
+    }
+}
+
+/// The arguments every evaluation takes: particles, strengths and targets.
+struct Inputs<'py> {
+    positions: Vectors<'py>,
+    alpha: Option<Vectors<'py>>,
+    source: Option<Scalars<'py>>,
+    dipole: Option<Vectors<'py>>,
+    targets: Option<Vectors<'py>>,
+}
+
+impl<'py> Inputs<'py> {
+    fn extract(
+        positions: &Bound<'py, PyAny>,
+        alpha: Option<&Bound<'py, PyAny>>,
+        source: Option<&Bound<'py, PyAny>>,
+        dipole: Option<&Bound<'py, PyAny>>,
+        targets: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Self> {
+        Ok(Self {
+            positions: Vectors::extract("positions", positions)?,
+            alpha: Vectors::optional("alpha", alpha)?,
+            source: Scalars::optional("source", source)?,
+            dipole: Vectors::optional("dipole", dipole)?,
+            targets: Vectors::optional("targets", targets)?,
+        })
+    }
+
+    /// The engine's view of the inputs (slices into the numpy arrays).
+    fn views(&self) -> (Sources<'_>, Targets<'_>) {
+        let mut s = Sources::new(self.positions.as_vec3());
+        s.vortex = self.alpha.as_ref().map(Vectors::as_vec3);
+        s.source = self.source.as_ref().map(Scalars::as_slice);
+        s.dipole = self.dipole.as_ref().map(Vectors::as_vec3);
+        let t = match &self.targets {
+            Some(t) => Targets::Points(t.as_vec3()),
+            None => Targets::Sources,
+        };
+        (s, t)
+    }
+}
+
+/// Copies a field into numpy arrays: velocity (M, 3) and, if computed, gradient (M, 3, 3) with
+/// `g[n, i, j] = ∂u_i/∂x_j`.
+fn field_to_numpy<'py>(
+    py: Python<'py>,
+    field: &Field,
+) -> (Bound<'py, PyArray2<f64>>, Option<Bound<'py, PyArray3<f64>>>) {
+    let m = field.velocity.len();
+    let flat: &[f64] = bytemuck::cast_slice(&field.velocity);
+    let u = Array2::from_shape_vec((m, 3), flat.to_vec())
+        .expect("3 components per target")
+        .into_pyarray(py);
+    let g = (!field.gradient.is_empty()).then(|| {
+        // nalgebra stores Mat3 column-major; numpy's (i, j) is row-major.
+        let rows: Vec<f64> = field
+            .gradient
+            .iter()
+            .flat_map(|g: &Mat3| g.transpose().data.0.into_iter().flatten())
+            .collect();
+        Array3::from_shape_vec((m, 3, 3), rows)
+            .expect("9 components per target")
+            .into_pyarray(py)
+    });
+    (u, g)
+}
+
+/// A dedicated thread pool of `threads` threads, or the global one for `None`.
+fn thread_pool(threads: Option<usize>) -> PyResult<Option<rayon::ThreadPool>> {
+    match threads {
+        None => Ok(None),
+        Some(0) => Err(InvalidParamsError::new_err(
+            "threads must be at least 1 (or None for every core)",
+        )),
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .map(Some)
+            .map_err(|e| FmmError::new_err(format!("cannot start {n} threads: {e}"))),
+    }
+}
+
+fn install<T: Send>(pool: &Option<rayon::ThreadPool>, f: impl FnOnce() -> T + Send) -> T {
+    match pool {
+        Some(p) => p.install(f),
+        None => f(),
+    }
+}
+
+fn images_of(images: Option<&Images>) -> vortex_fmm::Images {
+    images.map(|i| i.inner.clone()).unwrap_or_default()
+}
+
+fn vec3(name: &str, v: [f64; 3]) -> PyResult<Vec3> {
+    if v.iter().all(|c| c.is_finite()) {
+        Ok(Vec3::from(v))
+    } else {
+        Err(InvalidImagesError::new_err(format!("{name} = {v:?} must be finite")))
+    }
+}
+
+/// A set of image copies of the sources: the identity plus rotated, mirrored or translated copies.
+///
+/// Vortex strengths are mapped as pseudovectors (det(R) R α), source strengths are unchanged,
+/// dipoles map as R m. Build with `Images.rotational`, `Images.mirror` or `Images.lattice` and
+/// combine with `a.combine(b)` (every product of the two sets).
+#[pyclass(module = "vortex_fmm", frozen)]
+#[derive(Clone)]
+struct Images {
+    inner: vortex_fmm::Images,
+}
+
+#[pymethods]
+impl Images {
+    /// No images: the identity only.
+    #[new]
+    fn new() -> Self {
+        Self {
+            inner: vortex_fmm::Images::none(),
+        }
+    }
+
+    /// Z-fold rotational symmetry about `axis` through `origin`: Z copies (identity included) at
+    /// angles 2πk/Z.
+    #[staticmethod]
+    #[pyo3(signature = (z, axis = [0.0, 0.0, 1.0], origin = [0.0, 0.0, 0.0]))]
+    fn rotational(z: usize, axis: [f64; 3], origin: [f64; 3]) -> PyResult<Self> {
+        let inner = vortex_fmm::Images::rotational(z, vec3("axis", axis)?, vec3("origin", origin)?).map_err(to_py)?;
+        Ok(Self { inner })
+    }
+
+    /// The identity and the mirror image in the plane through `point` with normal `normal`.
+    #[staticmethod]
+    #[pyo3(signature = (normal, point = [0.0, 0.0, 0.0]))]
+    fn mirror(normal: [f64; 3], point: [f64; 3]) -> PyResult<Self> {
+        let inner = vortex_fmm::Images::mirror(vec3("normal", normal)?, vec3("point", point)?).map_err(to_py)?;
+        Ok(Self { inner })
+    }
+
+    /// A finite lattice of translations Σ k_i v_i, with k_i in −counts[i]..=counts[i] (1 to 3
+    /// vectors).
+    #[staticmethod]
+    fn lattice(vectors: Vec<[f64; 3]>, counts: Vec<usize>) -> PyResult<Self> {
+        let v = vectors
+            .iter()
+            .map(|&v| vec3("lattice vector", v))
+            .collect::<PyResult<Vec<_>>>()?;
+        let inner = vortex_fmm::Images::lattice(&v, &counts).map_err(to_py)?;
+        Ok(Self { inner })
+    }
+
+    /// Every product of a copy of `self` with a copy of `other` (e.g. rotation + mirror).
+    fn combine(&self, other: &Images) -> Self {
+        Self {
+            inner: self.inner.combine(&other.inner),
+        }
+    }
+
+    /// The copies as (R, t) pairs, x ↦ R x + t, identity first: R a (3, 3) list, t a 3-list.
+    fn transforms(&self) -> Vec<([[f64; 3]; 3], [f64; 3])> {
+        self.inner
+            .transforms()
+            .iter()
+            .map(|t| {
+                let r = t.rotation.transpose().data.0;
+                (r, t.translation.into())
+            })
+            .collect()
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Images(<{} copies>)", self.inner.len())
+    }
+}
+
+/// Stats of the last evaluation as a dict (times in s, counts, the parameters used and, in
+/// tolerance mode, the sampled error estimate).
+fn stats_dict<'py>(py: Python<'py>, s: &Stats) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("t_total_s", s.t_total_s)?;
+    d.set_item("t_build_s", s.t_build_s)?;
+    d.set_item("t_upward_s", s.t_upward_s)?;
+    d.set_item("t_interact_s", s.t_interact_s)?;
+    d.set_item("n_m2l", s.n_m2l)?;
+    d.set_item("n_p2p_pairs", s.n_p2p_pairs)?;
+    d.set_item("depth", s.depth)?;
+    d.set_item("n_leaves", s.n_leaves)?;
+    d.set_item("order", s.params.order)?;
+    d.set_item("theta", s.params.theta)?;
+    d.set_item("leaf_size", s.params.leaf_size)?;
+    if let Some(e) = &s.estimate {
+        d.set_item("est_err_u", e.err_u)?;
+        d.set_item("est_err_gradu", e.err_gradu)?;
+        d.set_item("est_met", e.met)?;
+        d.set_item("est_n_check", e.n_check)?;
+        d.set_item("est_tries", e.tries)?;
+    }
+    Ok(d)
+}
+
+/// The kernel named `kernel` with core size `sigma`.
+fn kernel_spec(kernel: &str, sigma: Option<f64>) -> PyResult<KernelSpec> {
+    KernelSpec::from_name(kernel, sigma).map_err(to_py)
+}
+
+/// A fast multipole evaluator that keeps its workspace (and, in tolerance mode, its calibration)
+/// between calls: create one per particle set you time-step.
+///
+/// `Fmm(kernel="gaussian", sigma=0.05, order=8, theta=0.5)` fixes the expansion order and the
+/// opening angle; `Fmm(kernel="gaussian", sigma=0.05, tol=1e-6)` lets the engine choose them so that
+/// the relative L2 errors of u and ∇u are ≤ tol (checked on a sample of targets; see `stats`).
+/// Kernels: "gaussian" (σ = standard deviation), "singular", "rosenhead-moore",
+/// "winckelmans-leonard" (σ = core radius δ). `threads=None` uses every core.
+#[pyclass(module = "vortex_fmm")]
+struct Fmm {
+    fmm: AnyFmm,
+    field: Field,
+    stats: Option<Stats>,
+    pool: Option<rayon::ThreadPool>,
+}
+
+#[pymethods]
+impl Fmm {
+    #[new]
+    #[pyo3(signature = (kernel = "gaussian", sigma = None, *, order = None, theta = None, leaf_size = None, tol = None, threads = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        kernel: &str,
+        sigma: Option<f64>,
+        order: Option<usize>,
+        theta: Option<f64>,
+        leaf_size: Option<usize>,
+        tol: Option<f64>,
+        threads: Option<usize>,
+    ) -> PyResult<Self> {
+        let spec = kernel_spec(kernel, sigma)?;
+        let accuracy = match tol {
+            Some(eps) => {
+                if order.is_some() || theta.is_some() || leaf_size.is_some() {
+                    return Err(InvalidParamsError::new_err(
+                        "give either tol (tolerance mode) or order/theta/leaf_size (fixed parameters), not both",
+                    ));
+                }
+                Accuracy::Tolerance(eps)
+            }
+            None => {
+                let d = FmmParams::default();
+                Accuracy::Fixed(FmmParams {
+                    order: order.unwrap_or(d.order),
+                    theta: theta.unwrap_or(d.theta),
+                    leaf_size: leaf_size.unwrap_or(d.leaf_size),
+                    ..d
+                })
+            }
+        };
+        Ok(Self {
+            fmm: AnyFmm::new(spec, accuracy).map_err(to_py)?,
+            field: Field::default(),
+            stats: None,
+            pool: thread_pool(threads)?,
+        })
+    }
+
+    /// Velocity (M, 3) and, with `gradient=True`, velocity gradient (M, 3, 3) with
+    /// `g[n, i, j] = ∂u_i/∂x_j` (else None), of the particles at `positions` (N, 3) with vortex
+    /// strengths `alpha` (N, 3), source strengths `source` (N,) and dipoles `dipole` (N, 3) (any
+    /// subset), evaluated at `targets` (M, 3) or, if None, at the particles themselves. `images`
+    /// adds image copies of the sources (the targets stay where they are).
+    #[pyo3(signature = (positions, alpha = None, source = None, dipole = None, *, targets = None, gradient = false, images = None))]
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+    fn evaluate<'py>(
+        &mut self,
+        py: Python<'py>,
+        positions: &Bound<'py, PyAny>,
+        alpha: Option<&Bound<'py, PyAny>>,
+        source: Option<&Bound<'py, PyAny>>,
+        dipole: Option<&Bound<'py, PyAny>>,
+        targets: Option<&Bound<'py, PyAny>>,
+        gradient: bool,
+        images: Option<&Images>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Option<Bound<'py, PyArray3<f64>>>)> {
+        let inputs = Inputs::extract(positions, alpha, source, dipole, targets)?;
+        let images = images_of(images);
+        let output = if gradient {
+            Output::VelocityGradient
+        } else {
+            Output::Velocity
+        };
+        let (s, t) = inputs.views();
+        let Self { fmm, field, pool, .. } = self;
+        let stats = py
+            .detach(|| install(pool, || fmm.evaluate_with_images_into(&s, t, &images, output, field)))
+            .map_err(to_py)?;
+        self.stats = Some(stats);
+        Ok(field_to_numpy(py, &self.field))
+    }
+
+    /// Diagnostics of the last evaluation (a dict; None before the first).
+    #[getter]
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.stats.as_ref().map(|s| stats_dict(py, s)).transpose()
+    }
+
+    /// The kernel's name.
+    #[getter]
+    fn kernel(&self) -> &'static str {
+        self.fmm.kernel_spec().name()
+    }
+
+    /// σ (or δ) of a mollified kernel; None for the singular kernel.
+    #[getter]
+    fn sigma(&self) -> Option<f64> {
+        self.fmm.kernel_spec().core_size()
+    }
+
+    /// The requested tolerance, or None with fixed parameters.
+    #[getter]
+    fn tol(&self) -> Option<f64> {
+        match self.fmm.accuracy() {
+            Accuracy::Tolerance(eps) => Some(eps),
+            Accuracy::Fixed(_) => None,
+        }
+    }
+
+    /// (order, theta, leaf_size): the fixed ones, or those tolerance mode chose last.
+    #[getter]
+    fn params(&self) -> (usize, f64, usize) {
+        let p = self.fmm.params();
+        (p.order, p.theta, p.leaf_size)
+    }
+
+    fn __repr__(&self) -> String {
+        let (order, theta, leaf) = self.params();
+        let core = self.sigma().map(|s| format!(", sigma={s}")).unwrap_or_default();
+        match self.tol() {
+            Some(eps) => format!("Fmm(kernel={:?}{core}, tol={eps})", self.kernel()),
+            None => format!(
+                "Fmm(kernel={:?}{core}, order={order}, theta={theta}, leaf_size={leaf})",
+                self.kernel()
+            ),
+        }
+    }
+}
+
+/// The direct O(N·M) sum: the same arguments and results as `Fmm.evaluate`, exact to round-off.
+/// The oracle to check the FMM against.
+#[pyfunction]
+#[pyo3(signature = (positions, alpha = None, source = None, dipole = None, *, targets = None, gradient = false, images = None, kernel = "gaussian", sigma = None, threads = None))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn direct<'py>(
+    py: Python<'py>,
+    positions: &Bound<'py, PyAny>,
+    alpha: Option<&Bound<'py, PyAny>>,
+    source: Option<&Bound<'py, PyAny>>,
+    dipole: Option<&Bound<'py, PyAny>>,
+    targets: Option<&Bound<'py, PyAny>>,
+    gradient: bool,
+    images: Option<&Images>,
+    kernel: &str,
+    sigma: Option<f64>,
+    threads: Option<usize>,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Option<Bound<'py, PyArray3<f64>>>)> {
+    let spec = kernel_spec(kernel, sigma)?;
+    let pool = thread_pool(threads)?;
+    let inputs = Inputs::extract(positions, alpha, source, dipole, targets)?;
+    let images = images_of(images);
+    let output = if gradient {
+        Output::VelocityGradient
+    } else {
+        Output::Velocity
+    };
+    let (s, t) = inputs.views();
+    let field = py
+        .detach(|| install(&pool, || direct_evaluate(&spec, &s, t, &images, output, Par::Rayon)))
+        .map_err(to_py)?;
+    Ok(field_to_numpy(py, &field))
+}
+
+/// The module.
+#[pymodule(name = "vortex_fmm")]
+fn vortex_fmm_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("KERNELS", vortex_fmm::dynamic::KERNEL_NAMES.to_vec())?;
+    m.add_class::<Fmm>()?;
+    m.add_class::<Images>()?;
+    m.add_function(wrap_pyfunction!(direct, m)?)?;
+    m.add("FmmError", py.get_type::<FmmError>())?;
+    m.add("NonFiniteError", py.get_type::<NonFiniteError>())?;
+    m.add("InvalidCoreSizeError", py.get_type::<InvalidCoreSizeError>())?;
+    m.add("LengthMismatchError", py.get_type::<LengthMismatchError>())?;
+    m.add("ShapeError", py.get_type::<ShapeError>())?;
+    m.add("InvalidParamsError", py.get_type::<InvalidParamsError>())?;
+    m.add("InvalidImagesError", py.get_type::<InvalidImagesError>())?;
+    m.add("UnknownKernelError", py.get_type::<UnknownKernelError>())?;
+    Ok(())
+}
