@@ -6,6 +6,7 @@
 //! Every entry point validates its input before any work, writes its outputs only on success,
 //! and never unwinds into C: a panic becomes [`VFMM_ERR_INTERNAL`].
 
+use std::borrow::Cow;
 use std::cell::RefCell;
 use std::ffi::{CStr, CString, c_char};
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -194,17 +195,8 @@ unsafe fn points<'a>(ptr: *const f64, n: usize, what: &str) -> Result<&'a [Vec3]
     Ok(bytemuck::cast_slice(flat))
 }
 
-/// The sources and targets of one evaluation, read from the caller's arrays.
-struct Problem<'a> {
-    sources: Sources<'a>,
-    targets: Targets<'a>,
-    m: usize,
-}
-
-/// # Safety
-/// The pointer/length pairs must satisfy [`doubles`] (see `vfmm_evaluate` in the header).
-#[allow(clippy::too_many_arguments)]
-unsafe fn problem<'a>(
+/// The raw arguments of `vfmm_evaluate` and `vfmm_direct`, as the caller passed them.
+struct RawProblem {
     n: usize,
     positions: *const f64,
     alpha: *const f64,
@@ -212,33 +204,90 @@ unsafe fn problem<'a>(
     dipole: *const f64,
     m: usize,
     targets: *const f64,
-) -> Result<Problem<'a>, Failure> {
-    // SAFETY: here and below, the caller guarantees the array sizes of the header's contract.
-    let x = unsafe { points(positions, n, "positions") }?;
-    let mut sources = Sources::new(x);
-    if !alpha.is_null() {
-        // SAFETY: 3n doubles at a non-null alpha.
-        sources.vortex = Some(unsafe { points(alpha, n, "alpha") }?);
-    }
-    // SAFETY: n doubles at source, or NULL.
-    sources.source = unsafe { optional_doubles(source, n) };
-    if !dipole.is_null() {
-        // SAFETY: 3n doubles at a non-null dipole.
-        sources.dipole = Some(unsafe { points(dipole, n, "dipole") }?);
-    }
-    let targets = if targets.is_null() {
-        if m != n {
-            return Err(Failure(
-                VFMM_ERR_LENGTH_MISMATCH,
-                format!("targets is NULL (evaluate at the sources) but m = {m} differs from n = {n}"),
-            ));
+    images: *const VfmmImages,
+    velocity: *mut f64,
+    gradient: *mut f64,
+}
+
+/// One evaluation's inputs read from the caller's arrays, and where its outputs go.
+struct Problem<'a> {
+    sources: Sources<'a>,
+    targets: Targets<'a>,
+    images: Cow<'a, Images>,
+    output: Output,
+    m: usize,
+    velocity: *mut f64,
+    gradient: *mut f64,
+}
+
+impl RawProblem {
+    /// Reads and checks the pointers (NULL where required, m = n without targets).
+    ///
+    /// # Safety
+    /// The array contract of `vfmm_evaluate` in the header: `positions` 3n doubles, `alpha` and
+    /// `dipole` 3n or NULL, `source` n or NULL, `targets` 3m or NULL, `images` NULL or live, all
+    /// unchanged for `'a`.
+    unsafe fn read<'a>(self) -> Result<Problem<'a>, Failure> {
+        let RawProblem { n, m, .. } = self;
+        if self.velocity.is_null() && m > 0 {
+            return Err(null("velocity"));
         }
-        Targets::Sources
-    } else {
-        // SAFETY: 3m doubles at a non-null targets.
-        Targets::Points(unsafe { points(targets, m, "targets") }?)
-    };
-    Ok(Problem { sources, targets, m })
+        // SAFETY: here and below, the caller guarantees the array sizes of the header's contract.
+        let x = unsafe { points(self.positions, n, "positions") }?;
+        let mut sources = Sources::new(x);
+        if !self.alpha.is_null() {
+            // SAFETY: 3n doubles at a non-null alpha.
+            sources.vortex = Some(unsafe { points(self.alpha, n, "alpha") }?);
+        }
+        // SAFETY: n doubles at source, or NULL.
+        sources.source = unsafe { optional_doubles(self.source, n) };
+        if !self.dipole.is_null() {
+            // SAFETY: 3n doubles at a non-null dipole.
+            sources.dipole = Some(unsafe { points(self.dipole, n, "dipole") }?);
+        }
+        let targets = if self.targets.is_null() {
+            if m != n {
+                return Err(Failure(
+                    VFMM_ERR_LENGTH_MISMATCH,
+                    format!("targets is NULL (evaluate at the sources) but m = {m} differs from n = {n}"),
+                ));
+            }
+            Targets::Sources
+        } else {
+            // SAFETY: 3m doubles at a non-null targets.
+            Targets::Points(unsafe { points(self.targets, m, "targets") }?)
+        };
+        // SAFETY: NULL or a live image set.
+        let images = match unsafe { self.images.as_ref() } {
+            Some(i) => Cow::Borrowed(&i.0),
+            None => Cow::Owned(Images::none()),
+        };
+        let output = if self.gradient.is_null() {
+            Output::Velocity
+        } else {
+            Output::VelocityGradient
+        };
+        Ok(Problem {
+            sources,
+            targets,
+            images,
+            output,
+            m,
+            velocity: self.velocity,
+            gradient: self.gradient,
+        })
+    }
+}
+
+impl Problem<'_> {
+    /// Writes `field` to the caller's outputs.
+    ///
+    /// # Safety
+    /// Room for 3m doubles at `velocity` and 9m at a non-null `gradient` (the header's contract).
+    unsafe fn write(&self, field: &Field) {
+        // SAFETY: forwarded.
+        unsafe { write_field(field, self.m, self.velocity, self.gradient) }
+    }
 }
 
 /// Copies `field` into the caller's `velocity` (3m) and, if non-null, `gradient` (9m, row-major).
@@ -404,26 +453,27 @@ pub unsafe extern "C" fn vfmm_evaluate(
     guard(|| {
         // SAFETY: NULL or a live handle (the caller's guarantee); no other reference exists.
         let h = unsafe { fmm.as_mut() }.ok_or_else(|| null("fmm"))?;
-        if velocity.is_null() && m > 0 {
-            return Err(null("velocity"));
-        }
-        // SAFETY: the array contract of this function.
-        let p = unsafe { problem(n, positions, alpha, source, dipole, m, targets) }?;
-        let none = Images::none();
-        // SAFETY: NULL or a live image set.
-        let images = unsafe { images.as_ref() }.map_or(&none, |i| &i.0);
-        let output = if gradient.is_null() {
-            Output::Velocity
-        } else {
-            Output::VelocityGradient
+        let raw = RawProblem {
+            n,
+            positions,
+            alpha,
+            source,
+            dipole,
+            m,
+            targets,
+            images,
+            velocity,
+            gradient,
         };
+        // SAFETY: the array contract of this function.
+        let p = unsafe { raw.read() }?;
         let VfmmFmm { fmm, field, pool, .. } = h;
         let stats = install(pool, || {
-            fmm.evaluate_with_images_into(&p.sources, p.targets, images, output, field)
+            fmm.evaluate_with_images_into(&p.sources, p.targets, &p.images, p.output, field)
         })?;
         h.stats = Some(stats);
-        // SAFETY: room for 3m (9m) doubles at velocity (gradient), the caller's guarantee.
-        unsafe { write_field(&h.field, p.m, velocity, gradient) };
+        // SAFETY: the output contract of this function.
+        unsafe { p.write(&h.field) };
         Ok(())
     })
 }
@@ -453,24 +503,25 @@ pub unsafe extern "C" fn vfmm_direct(
     guard(|| {
         let spec = kernel_spec(kernel, core_size)?;
         let pool = thread_pool(threads)?;
-        if velocity.is_null() && m > 0 {
-            return Err(null("velocity"));
-        }
-        // SAFETY: the array contract of this function.
-        let p = unsafe { problem(n, positions, alpha, source, dipole, m, targets) }?;
-        let none = Images::none();
-        // SAFETY: NULL or a live image set.
-        let images = unsafe { images.as_ref() }.map_or(&none, |i| &i.0);
-        let output = if gradient.is_null() {
-            Output::Velocity
-        } else {
-            Output::VelocityGradient
+        let raw = RawProblem {
+            n,
+            positions,
+            alpha,
+            source,
+            dipole,
+            m,
+            targets,
+            images,
+            velocity,
+            gradient,
         };
+        // SAFETY: the array contract of this function.
+        let p = unsafe { raw.read() }?;
         let field = install(&pool, || {
-            direct_evaluate(&spec, &p.sources, p.targets, images, output, Par::Rayon)
+            direct_evaluate(&spec, &p.sources, p.targets, &p.images, p.output, Par::Rayon)
         })?;
-        // SAFETY: room for 3m (9m) doubles, the caller's guarantee.
-        unsafe { write_field(&field, p.m, velocity, gradient) };
+        // SAFETY: the output contract of this function.
+        unsafe { p.write(&field) };
         Ok(())
     })
 }
@@ -575,7 +626,7 @@ pub unsafe extern "C" fn vfmm_images_mirror(normal: *const f64, point: *const f6
     })
 }
 
-/// A finite lattice of translations Σ k_i v_i, k_i in −counts[i]..=counts[i], for `n_vectors`
+/// A finite lattice of translations Σ k_i v_i, k_i in `−counts[i]..=counts[i]`, for `n_vectors`
 /// (1 to 3) vectors (3 doubles each, consecutive).
 ///
 /// # Safety

@@ -144,13 +144,15 @@ impl<'py> Scalars<'py> {
     }
 }
 
-/// The arguments every evaluation takes: particles, strengths and targets.
+/// The arguments every evaluation takes: particles, strengths, targets, images and outputs.
 struct Inputs<'py> {
     positions: Vectors<'py>,
     alpha: Option<Vectors<'py>>,
     source: Option<Scalars<'py>>,
     dipole: Option<Vectors<'py>>,
     targets: Option<Vectors<'py>>,
+    images: vortex_fmm::Images,
+    output: Output,
 }
 
 impl<'py> Inputs<'py> {
@@ -160,6 +162,8 @@ impl<'py> Inputs<'py> {
         source: Option<&Bound<'py, PyAny>>,
         dipole: Option<&Bound<'py, PyAny>>,
         targets: Option<&Bound<'py, PyAny>>,
+        images: Option<&Images>,
+        gradient: bool,
     ) -> PyResult<Self> {
         Ok(Self {
             positions: Vectors::extract("positions", positions)?,
@@ -167,6 +171,12 @@ impl<'py> Inputs<'py> {
             source: Scalars::optional("source", source)?,
             dipole: Vectors::optional("dipole", dipole)?,
             targets: Vectors::optional("targets", targets)?,
+            images: images.map(|i| i.inner.clone()).unwrap_or_default(),
+            output: if gradient {
+                Output::VelocityGradient
+            } else {
+                Output::Velocity
+            },
         })
     }
 
@@ -229,10 +239,6 @@ fn install<T: Send>(pool: &Option<rayon::ThreadPool>, f: impl FnOnce() -> T + Se
         Some(p) => p.install(f),
         None => f(),
     }
-}
-
-fn images_of(images: Option<&Images>) -> vortex_fmm::Images {
-    images.map(|i| i.inner.clone()).unwrap_or_default()
 }
 
 fn vec3(name: &str, v: [f64; 3]) -> PyResult<Vec3> {
@@ -427,17 +433,12 @@ impl Fmm {
         gradient: bool,
         images: Option<&Images>,
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Option<Bound<'py, PyArray3<f64>>>)> {
-        let inputs = Inputs::extract(positions, alpha, source, dipole, targets)?;
-        let images = images_of(images);
-        let output = if gradient {
-            Output::VelocityGradient
-        } else {
-            Output::Velocity
-        };
+        let inputs = Inputs::extract(positions, alpha, source, dipole, targets, images, gradient)?;
         let (s, t) = inputs.views();
+        let (images, output) = (&inputs.images, inputs.output);
         let Self { fmm, field, pool, .. } = self;
         let stats = py
-            .detach(|| install(pool, || fmm.evaluate_with_images_into(&s, t, &images, output, field)))
+            .detach(|| install(pool, || fmm.evaluate_with_images_into(&s, t, images, output, field)))
             .map_err(to_py)?;
         self.stats = Some(stats);
         Ok(field_to_numpy(py, &self.field))
@@ -510,16 +511,11 @@ fn direct<'py>(
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Option<Bound<'py, PyArray3<f64>>>)> {
     let spec = kernel_spec(kernel, sigma)?;
     let pool = thread_pool(threads)?;
-    let inputs = Inputs::extract(positions, alpha, source, dipole, targets)?;
-    let images = images_of(images);
-    let output = if gradient {
-        Output::VelocityGradient
-    } else {
-        Output::Velocity
-    };
+    let inputs = Inputs::extract(positions, alpha, source, dipole, targets, images, gradient)?;
     let (s, t) = inputs.views();
+    let (images, output) = (&inputs.images, inputs.output);
     let field = py
-        .detach(|| install(&pool, || direct_evaluate(&spec, &s, t, &images, output, Par::Rayon)))
+        .detach(|| install(&pool, || direct_evaluate(&spec, &s, t, images, output, Par::Rayon)))
         .map_err(to_py)?;
     Ok(field_to_numpy(py, &field))
 }
