@@ -40,6 +40,7 @@ def main():
     ap.add_argument("--theta", type=float, default=0.5)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--calls", type=int, default=5, help="Python calls (and Rust repeats) per round")
+    ap.add_argument("--velocity-only", action="store_true", help="no gradient (default: u and ∇u)")
     a = ap.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -51,22 +52,23 @@ def main():
     x = data[: 3 * n].reshape(n, 3).copy()
     alpha = data[3 * n: 6 * n].reshape(n, 3).copy()
     fmm = vf.Fmm("gaussian", sigma=meta["sigma"], order=a.order, theta=a.theta)
-    fmm.evaluate(x, alpha, gradient=True)  # warm-up: workspace allocation, page faults
+    grad = not a.velocity_only
+    fmm.evaluate(x, alpha, gradient=grad)  # warm-up: workspace allocation, page faults
 
     py_wall, py_inner, rust_total = [], [], []
     for _ in range(a.rounds):
         r = cargo_example("bench", ["--n", str(n), "--dist", a.dist, "--seed", "1", "--kernel", "gaussian",
                                     "--sigma-over-h", "1", "--order", str(a.order), "--theta", str(a.theta),
-                                    "--gradient", "--check", "10", "--repeat", str(a.calls), "--json"])
+                                    "--check", "10", "--repeat", str(a.calls), "--json"] + (["--gradient"] if grad else []))
         rust_total.append(r["t_total_s"])
         for _ in range(a.calls):
             t0 = time.perf_counter()
-            fmm.evaluate(x, alpha, gradient=True)
+            fmm.evaluate(x, alpha, gradient=grad)
             py_wall.append(time.perf_counter() - t0)
             py_inner.append(fmm.stats["t_total_s"])
     per_call = [(w - i) / i for w, i in zip(py_wall, py_inner)]
     out = {
-        "n": n, "dist": a.dist, "order": a.order, "theta": a.theta, "gradient": True,
+        "n": n, "dist": a.dist, "order": a.order, "theta": a.theta, "gradient": grad,
         "sigma": meta["sigma"], "threads": "all",
         "python_wall_median_s": statistics.median(py_wall),
         "engine_t_total_median_s": statistics.median(py_inner),
