@@ -1,0 +1,31 @@
+//! The viscous vortex particle method (paper §3.2, DESIGN §5.3): Gaussian particles carrying
+//! vortex strengths α_p = ∫ω dV, moved by the velocity they induce (dx/dt = u, eq. 8) and changed by
+//! vortex stretching and viscous diffusion (dα/dt = (α·∇)u + ν Δα, eq. 9), with redistribution onto
+//! a lattice and the diagnostics a long run needs.
+//!
+//! * [`particles`]: the particle field (structure of arrays).
+//! * [`rhs`]: the right-hand side — velocity and stretching by one FMM evaluation, PSE diffusion by a
+//!   pair sum; each term only when the scene asks for it.
+//! * [`viscous`]: particle strength exchange (Degond & Mas-Gallic 1989).
+//! * [`integrate`]: Euler, RK2, low-storage RK3 (Williamson 1980) and the time-step check.
+//! * [`remesh`]: M4′ redistribution onto a Cartesian lattice (Monaghan 1985).
+//! * [`diagnostics`]: Σα, impulses, enstrophy, divergence, blow-up detection.
+//! * [`scenes`]: a Gaussian-core vortex ring and a Gaussian blob on lattices.
+//! * [`relax`]: divergence control by relaxation toward ∇ × u (Pedrizzetti).
+
+pub mod diagnostics;
+pub mod error;
+pub mod integrate;
+pub mod particles;
+pub mod relax;
+pub mod remesh;
+pub mod rhs;
+pub mod scenes;
+pub mod viscous;
+
+pub use diagnostics::{BlowUpGuard, Diagnostics};
+pub use error::VpmError;
+pub use integrate::{Scheme, StepCheck, StepReport, Stepper};
+pub use particles::Particles;
+pub use remesh::Lattice;
+pub use rhs::{ExternalField, Physics, Rates, Rhs, Stretching, Timing};
