@@ -3,12 +3,13 @@
 //! `case, reference, value, rel_err, goal, pass, t_s` and the case's own fields.
 //!
 //! Cases available now: `fmm-tradeoff` (the speed–accuracy trade of vortex-fmm against the direct
-//! sum, with tolerance mode against the best fixed setting) and `fmm3d` (side by side with FMM3D on
-//! the same points). Files go to `out/validation/<case>/` (CSV, JSON, PNG), written atomically.
+//! sum, with tolerance mode against the best fixed setting), `fmm3d` (side by side with FMM3D on
+//! the same points), and the particle method's `ring-speed`, `blob-diffusion` and `vpm-step`. Files go to `out/validation/<case>/` (CSV, JSON, PNG), written atomically.
 
 mod common;
 mod fmm3d;
 mod tradeoff;
+mod vpm;
 
 use std::process::ExitCode;
 use std::time::Instant;
@@ -18,7 +19,7 @@ use clap::Parser;
 #[derive(Parser, Debug)]
 #[command(about = "Runs one validation case and prints one JSON object")]
 struct Args {
-    /// The case: fmm-tradeoff | fmm3d.
+    /// The case: fmm-tradeoff | fmm3d | ring-speed | blob-diffusion | vpm-step.
     case: String,
     /// A reduced version (for CI): small N, few settings.
     #[arg(long)]
@@ -37,9 +38,12 @@ fn main() -> ExitCode {
     let result = match args.case.as_str() {
         "fmm-tradeoff" => tradeoff::run(args.quick, args.n_max),
         "fmm3d" => fmm3d::run(args.quick, args.n_max),
+        "ring-speed" => vpm::ring_speed(args.quick),
+        "blob-diffusion" => vpm::blob_diffusion(args.quick),
+        "vpm-step" => vpm::step_time(args.quick),
         other => Err(format!(
-            "unknown case '{other}': available cases are fmm-tradeoff, fmm3d (the solver cases of DESIGN §6 \
-             come with the BEM and VPM issues)"
+            "unknown case '{other}': available cases are fmm-tradeoff, fmm3d, ring-speed, blob-diffusion, \
+             vpm-step (the BEM and hybrid cases of DESIGN §6 come with their issues)"
         )),
     };
     match result {
