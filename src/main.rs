@@ -1,8 +1,13 @@
-//! `propwake`: the propeller solver's command line. Until the panel method and the particle wake
-//! land, it offers the engine check `ring`: the on-axis velocity of a thin Gaussian vortex ring from
-//! the FMM, against the direct sum and the analytic ring value u(z) = Γ R² / (2 (R² + z²)^{3/2}).
+//! `propwake`: the propeller solver's command line (DESIGN §5.5). `run CASE` runs a case file
+//! (today: `method = "vpm"`, free vortex particles) into `out/<case>/`; `check CASE` validates a
+//! case file without running it; `ring` is the engine check: the on-axis velocity of a thin
+//! Gaussian vortex ring from the FMM, against the direct sum and u(z) = Γ R² / (2 (R² + z²)^{3/2}).
 
+use std::path::PathBuf;
 use std::process::ExitCode;
+
+use propwake::case::VpmCase;
+use propwake::vpm::simulation;
 
 use clap::{Parser, Subcommand};
 use vortex_fmm::{Fmm, FmmParams, Gaussian, Output, Par, Sources, Targets, Vec3, direct};
@@ -10,7 +15,7 @@ use vortex_fmm::{Fmm, FmmParams, Gaussian, Output, Par, Sources, Targets, Vec3, 
 #[derive(Parser)]
 #[command(
     name = "propwake",
-    about = "Boundary-element / vortex-particle propeller solver (engine checks for now)"
+    about = "Boundary-element / vortex-particle propeller solver (vortex particle cases for now)"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -19,6 +24,19 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Runs a case file (TOML) and writes out/<case>/summary.json, diagnostics.csv and VTK frames.
+    Run {
+        /// The case file, e.g. validation/cases/ring_gaussian.toml.
+        case: PathBuf,
+        /// Folder the case's output folder goes into.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
+    /// Checks a case file and prints what it would run.
+    Check {
+        /// The case file.
+        case: PathBuf,
+    },
     /// On-axis velocity of a vortex ring (Γ = 1, R = 1) of Gaussian particles: FMM, direct, analytic.
     Ring {
         /// Particles along the ring.
@@ -38,6 +56,54 @@ enum Command {
 
 fn main() -> ExitCode {
     match Cli::parse().command {
+        Command::Run { case, out } => {
+            let result = VpmCase::load(&case)
+                .map_err(|e| e.to_string())
+                .and_then(|c| simulation::run(&c, &out, |line| eprintln!("{line}")).map_err(|e| e.to_string()));
+            match result {
+                Ok(summary) => {
+                    println!("{}", summary.json);
+                    eprintln!("outputs in {}", summary.dir.display());
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Check { case } => match VpmCase::load(&case) {
+            Ok(c) => {
+                let n: usize = c
+                    .rings
+                    .iter()
+                    .map(|r| {
+                        let mut p = propwake::vpm::Particles::new(c.sigma).expect("validated σ");
+                        r.add_to(&mut p).map(|_| p.len()).unwrap_or(0)
+                    })
+                    .sum();
+                println!(
+                    "{}: vpm, {} ring(s), {n} particles (σ = {:.4e} m, h = {:.4e} m), {} steps of {:e} s, {:?}, \
+                     stretching {:?}, ν = {:e} m²/s, FMM tolerance {:e}, Z = {}",
+                    c.name,
+                    c.rings.len(),
+                    c.sigma,
+                    c.h,
+                    c.steps,
+                    c.dt,
+                    c.scheme,
+                    c.physics.stretching,
+                    c.physics.viscosity,
+                    c.fmm_tolerance,
+                    c.z
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
         Command::Ring {
             particles,
             sigma,

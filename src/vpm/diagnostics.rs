@@ -162,12 +162,14 @@ impl std::ops::AddAssign for Quad {
 }
 
 /// The impulse-weighted centroid of an axisymmetric ring about the axis through `origin` along the
-/// unit vector `axis` (Saffman 1970): weights w_p = (α_p · e_θ) r_p.
+/// unit vector `axis` (Saffman 1970): weights w_p = (α_p · e_θ) r_p, i.e. the circulation α_θ/r
+/// times r².
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RingCentroid {
     /// Z = Σ w z / Σ w: the ring's axial position.
     pub axial: f64,
-    /// R = (Σ w r² / Σ w)^½: its radius.
+    /// R = (Σ α_θ r / Σ α_θ/r)^½: its impulse radius (I = πΓR², with Γ-weights α_θ/r), which
+    /// for a Gaussian core of σ_c is (R₀² + σ_c²)^½.
     pub radius: f64,
     /// dZ/dt = Σ w (u_z + 2 u_r z / r) / Σ w, from velocities at the particles (the translation
     /// speed); `None` when no velocities were given.
@@ -179,7 +181,7 @@ pub struct RingCentroid {
 /// With c_p = α_θ/r materially invariant in axisymmetric flow (ω_θ/r and V are) and w = c r²,
 /// Z = Σ c r² z / Σ c r² gives dZ/dt = [Σ w (u_z + 2 u_r z/r) − Z Σ w 2 u_r/r] / Σ w.
 pub fn ring_centroid(p: &Particles, axis: Vec3, origin: Vec3, u: Option<&[Vec3]>) -> RingCentroid {
-    let (mut w_sum, mut wz, mut wr2) = (0.0, 0.0, 0.0);
+    let (mut w_sum, mut wz, mut gamma) = (0.0, 0.0, 0.0);
     let (mut w_uz, mut w_ur_z, mut w_ur) = (0.0, 0.0, 0.0);
     for i in 0..p.len() {
         let rel = p.x[i] - origin;
@@ -193,7 +195,7 @@ pub fn ring_centroid(p: &Particles, axis: Vec3, origin: Vec3, u: Option<&[Vec3]>
         let w = p.alpha[i].dot(&axis.cross(&e_r)) * r;
         w_sum += w;
         wz += w * z;
-        wr2 += w * r * r;
+        gamma += w / (r * r);
         if let Some(u) = u {
             let ur = u[i].dot(&e_r);
             w_uz += w * u[i].dot(&axis);
@@ -204,7 +206,7 @@ pub fn ring_centroid(p: &Particles, axis: Vec3, origin: Vec3, u: Option<&[Vec3]>
     let axial = wz / w_sum;
     RingCentroid {
         axial,
-        radius: (wr2 / w_sum).sqrt(),
+        radius: (w_sum / gamma).sqrt(),
         speed: u.map(|_| (w_uz + w_ur_z - axial * w_ur) / w_sum),
     }
 }

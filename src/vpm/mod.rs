@@ -11,6 +11,7 @@
 //! * [`remesh`]: M4′ redistribution onto a Cartesian lattice (Monaghan 1985).
 //! * [`diagnostics`]: Σα, impulses, enstrophy, divergence, blow-up detection.
 //! * [`scenes`]: a Gaussian-core vortex ring and a Gaussian blob on lattices.
+//! * [`simulation`]: a run of a case file with its outputs (summary, diagnostics CSV, VTK).
 //! * [`relax`]: divergence control by relaxation toward ∇ × u (Pedrizzetti).
 
 pub mod diagnostics;
@@ -21,6 +22,7 @@ pub mod relax;
 pub mod remesh;
 pub mod rhs;
 pub mod scenes;
+pub mod simulation;
 pub mod viscous;
 
 pub use diagnostics::{BlowUpGuard, Diagnostics};

@@ -175,3 +175,157 @@ pub fn step_time(quick: bool) -> Result<Value, String> {
         "steps": steps,
     }))
 }
+
+/// Complete elliptic integrals K(m), E(m) of parameter m = k² < 1, by the arithmetic–geometric
+/// mean (Abramowitz & Stegun 17.6): K = π/(2 AGM(1, √(1−m))), E = K (1 − Σ 2^(n−1) c_n²).
+fn elliptic_ke(m: f64) -> (f64, f64) {
+    let (mut a, mut b) = (1.0, (1.0 - m).sqrt());
+    let mut sum = 0.5 * m; // 2^(-1) c_0² with c_0² = m
+    let mut pow = 0.5;
+    for _ in 0..40 {
+        let c = 0.5 * (a - b);
+        let (an, bn) = (0.5 * (a + b), (a * b).sqrt());
+        pow *= 2.0;
+        sum += pow * c * c;
+        a = an;
+        b = bn;
+        if c.abs() < 1e-17 * a {
+            break;
+        }
+    }
+    let k = std::f64::consts::PI / (2.0 * a);
+    (k, k * (1.0 - sum))
+}
+
+/// Axial and radial velocity at (r, z) of a circular filament of radius `big_r` at z = 0 with
+/// circulation Γ (Lamb 1932 §161; in terms of K, E with m = 4rR/((r+R)² + z²)).
+fn filament_velocity(gamma: f64, big_r: f64, r: f64, z: f64) -> (f64, f64) {
+    let a2 = (r + big_r).powi(2) + z * z;
+    let b2 = (big_r - r).powi(2) + z * z;
+    let (k, e) = elliptic_ke(4.0 * r * big_r / a2);
+    let c = gamma / (2.0 * std::f64::consts::PI * a2.sqrt());
+    let uz = c * (k + (big_r * big_r - r * r - z * z) / b2 * e);
+    let ur = c * z / r * (-k + (big_r * big_r + r * r + z * z) / b2 * e);
+    (uz, ur)
+}
+
+/// The coaxial-ring model: thin rings (Z_i, R_i) moving with Saffman's self-induced speed (core
+/// σ_i = σ₀ (R₀/R_i)^½ by volume conservation) plus the other rings' filament velocity; RK4.
+fn coaxial_model(gamma: f64, sigma0: f64, r0: f64, z0: &[f64], dt: f64, steps: usize) -> Vec<Vec<(f64, f64)>> {
+    let rate = |s: &[(f64, f64)]| -> Vec<(f64, f64)> {
+        (0..s.len())
+            .map(|i| {
+                let (zi, ri) = s[i];
+                let sigma = sigma0 * (r0 / ri).sqrt();
+                let mut uz = gamma / (4.0 * std::f64::consts::PI * ri) * ((8.0 * ri / sigma).ln() - 0.904539);
+                let mut ur = 0.0;
+                for (j, &(zj, rj)) in s.iter().enumerate() {
+                    if j != i {
+                        let (a, b) = filament_velocity(gamma, rj, ri, zi - zj);
+                        uz += a;
+                        ur += b;
+                    }
+                }
+                (uz, ur)
+            })
+            .collect()
+    };
+    let mut s: Vec<(f64, f64)> = z0.iter().map(|&z| (z, r0)).collect();
+    let mut history = vec![s.clone()];
+    let add = |s: &[(f64, f64)], k: &[(f64, f64)], h: f64| -> Vec<(f64, f64)> {
+        s.iter().zip(k).map(|(a, b)| (a.0 + h * b.0, a.1 + h * b.1)).collect()
+    };
+    for _ in 0..steps {
+        let k1 = rate(&s);
+        let k2 = rate(&add(&s, &k1, 0.5 * dt));
+        let k3 = rate(&add(&s, &k2, 0.5 * dt));
+        let k4 = rate(&add(&s, &k3, dt));
+        for i in 0..s.len() {
+            s[i].0 += dt / 6.0 * (k1[i].0 + 2.0 * k2[i].0 + 2.0 * k3[i].0 + k4[i].0);
+            s[i].1 += dt / 6.0 * (k1[i].1 + 2.0 * k2[i].1 + 2.0 * k3[i].1 + k4[i].1);
+        }
+        history.push(s.clone());
+    }
+    history
+}
+
+/// `leapfrog`: two coaxial rings (Γ = 1, R = 1, σ_eff/R = 0.1, 0.5 R apart) until the rear ring has
+/// passed through the front one; the centroid and radius histories against [`coaxial_model`]: the
+/// largest |Z − Z_model| and |R − R_model| (in units of R) and the passage time's relative error.
+pub fn leapfrog(quick: bool) -> Result<Value, String> {
+    let (h, dt) = if quick { (0.07, 0.05) } else { (0.05, 0.025) };
+    let (sigma_eff, gap) = (0.1, 1.0);
+    let sigma = 1.2 * h;
+    let mut p = Particles::new(sigma).map_err(err)?;
+    let mut sizes = Vec::new();
+    for k in 0..2 {
+        let mut ring = Ring::with_effective_core(1.0, 1.0, sigma_eff, sigma, h);
+        ring.centre = Vec3::new(0.0, 0.0, gap * k as f64);
+        let before = p.len();
+        ring.add_to(&mut p).map_err(err)?;
+        sizes.push(before..p.len());
+    }
+    let mut rhs = Rhs::new(sigma, Physics::default(), Accuracy::Tolerance(1e-5), Images::none()).map_err(err)?;
+    let mut stepper = Stepper::new(Scheme::Rk3);
+    let centroid = |p: &Particles, range: &std::ops::Range<usize>| {
+        let mut q = Particles::new(p.sigma).expect("σ > 0");
+        for i in range.clone() {
+            q.push(p.x[i], p.alpha[i], p.volume[i]);
+        }
+        ring_centroid(&q, Vec3::z(), Vec3::zeros(), None)
+    };
+    let max_steps = if quick { 20 } else { 400 };
+    let substeps = 10;
+    let model = coaxial_model(
+        1.0,
+        sigma_eff,
+        1.0,
+        &[0.0, gap],
+        dt / substeps as f64,
+        max_steps * substeps,
+    );
+    let mut rows = Vec::new();
+    let (mut err_z, mut err_r) = (0.0f64, 0.0f64);
+    let mut passage = None;
+    let start = Instant::now();
+    for k in 0..=max_steps {
+        if k > 0 {
+            stepper.step(&mut p, dt, &mut rhs, None).map_err(err)?;
+        }
+        let c: Vec<_> = sizes.iter().map(|r| centroid(&p, r)).collect();
+        let m = &model[k * substeps];
+        // Errors in units of the initial radius R = 1.
+        for i in 0..2 {
+            err_r = err_r.max((c[i].radius - m[i].1).abs());
+            err_z = err_z.max((c[i].axial - m[i].0).abs());
+        }
+        rows.push(
+            json!({"t": stepper.t, "z": [c[0].axial, c[1].axial], "r": [c[0].radius, c[1].radius],
+                         "model_z": [m[0].0, m[1].0], "model_r": [m[0].1, m[1].1]}),
+        );
+        // The first passage: the initially rear ring (0) is ahead of ring 1.
+        if passage.is_none() && c[0].axial > c[1].axial {
+            passage = Some(stepper.t);
+            break;
+        }
+    }
+    let model_passage = model
+        .iter()
+        .position(|s| s[0].0 > s[1].0)
+        .map(|i| i as f64 * dt / substeps as f64);
+    let rel_passage = match (passage, model_passage) {
+        (Some(a), Some(b)) => a / b - 1.0,
+        _ => f64::NAN,
+    };
+    let worst = rel_passage.abs().max(err_r).max(err_z);
+    let goal = 0.05;
+    Ok(json!({
+        "case": "leapfrog",
+        "reference": "coaxial thin-ring model: Saffman self-induced speed + Lamb's filament velocity of the other ring (RK4)",
+        "value": passage, "model_passage_t": model_passage, "rel_err": worst, "goal": goal,
+        "pass": worst <= goal, "quick": quick,
+        "rel_err_passage_time": rel_passage, "max_radius_err_over_r": err_r, "max_axial_err_over_r": err_z,
+        "n": p.len(), "h": h, "sigma": sigma, "sigma_eff": sigma_eff, "gap": gap, "dt": dt,
+        "t_run_s": start.elapsed().as_secs_f64(), "history": rows,
+    }))
+}

@@ -1,0 +1,410 @@
+//! Case files (DESIGN §5.5): TOML in user units, with the unit in each key's name, validated into a
+//! typed [`VpmCase`] in SI units. Unknown keys are rejected (serde's `deny_unknown_fields` names the
+//! key and lists the valid ones), and every non-physical value is reported with its key.
+//!
+//! A particle-method case (`method = "vpm"`):
+//!
+//! ```toml
+//! method = "vpm"
+//! [vpm]
+//! steps = 100
+//! dt_s = 0.01
+//! scheme = "rk3"             # euler | rk2 | rk3
+//! stretching = "classic"     # off | classic | transpose | mixed
+//! viscosity_m2_s = 0.0       # 0: inviscid (no PSE)
+//! fmm_tolerance = 1e-6       # relative L2 error of u and ∇u
+//! h_m = 0.025                # lattice spacing of the scene's particles
+//! sigma_over_h = 1.2         # particle core σ = sigma_over_h · h
+//! output_every = 10          # VTK frame every so many steps (0: none)
+//! [[vpm.rings]]
+//! radius_m = 1.0
+//! circulation_m2_s = 1.0
+//! core_m = 0.05              # effective Gaussian core σ_eff of the ring
+//! centre_m = [0.0, 0.0, 0.0]
+//! axis = [0.0, 0.0, 1.0]
+//! [vpm.images]               # optional: the scene is one sector of a Z-fold arrangement
+//! rotational = 3
+//! axis = [0.0, 0.0, 1.0]
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use thiserror::Error;
+use vortex_fmm::{Images, Vec3};
+
+use crate::vpm::scenes::Ring;
+use crate::vpm::{Physics, Scheme, Stretching};
+
+/// A problem with a case file, naming the file and the key.
+#[derive(Debug, Error)]
+pub enum CaseError {
+    /// The file cannot be read.
+    #[error("cannot read case file {path}: {source}")]
+    Unreadable {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The TOML does not parse or has unknown keys or wrong types.
+    #[error("case file {path}: {message}")]
+    Syntax {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message (it names the key and the line).
+        message: String,
+    },
+    /// A value is out of its physical range.
+    #[error("case file {path}: {key} = {value} is invalid: {hint}")]
+    Value {
+        /// The file.
+        path: PathBuf,
+        /// The key, e.g. `vpm.dt_s`.
+        key: String,
+        /// The value as written.
+        value: String,
+        /// What is allowed.
+        hint: &'static str,
+    },
+    /// A method this version cannot run yet.
+    #[error("case file {path}: method = \"{method}\" is not available yet (available: \"vpm\")")]
+    Method {
+        /// The file.
+        path: PathBuf,
+        /// The method.
+        method: String,
+    },
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CaseFile {
+    method: String,
+    name: Option<String>,
+    vpm: Option<VpmFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VpmFile {
+    steps: usize,
+    dt_s: f64,
+    #[serde(default = "default_scheme")]
+    scheme: String,
+    #[serde(default = "default_stretching")]
+    stretching: String,
+    #[serde(default)]
+    viscosity_m2_s: f64,
+    #[serde(default = "default_tolerance")]
+    fmm_tolerance: f64,
+    h_m: f64,
+    #[serde(default = "default_overlap")]
+    sigma_over_h: f64,
+    #[serde(default)]
+    output_every: usize,
+    #[serde(default)]
+    freestream_m_s: [f64; 3],
+    rings: Vec<RingFile>,
+    images: Option<ImagesFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RingFile {
+    radius_m: f64,
+    circulation_m2_s: f64,
+    core_m: f64,
+    #[serde(default)]
+    centre_m: [f64; 3],
+    #[serde(default = "default_axis")]
+    axis: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ImagesFile {
+    rotational: usize,
+    #[serde(default = "default_axis")]
+    axis: [f64; 3],
+    #[serde(default)]
+    origin_m: [f64; 3],
+}
+
+fn default_scheme() -> String {
+    "rk3".into()
+}
+fn default_stretching() -> String {
+    "classic".into()
+}
+fn default_tolerance() -> f64 {
+    1e-6
+}
+fn default_overlap() -> f64 {
+    1.2
+}
+fn default_axis() -> [f64; 3] {
+    [0.0, 0.0, 1.0]
+}
+
+/// A validated particle-method case, in SI units.
+#[derive(Clone, Debug)]
+pub struct VpmCase {
+    /// The case's name (the file stem unless `name` is given): the folder under `out/`.
+    pub name: String,
+    /// Steps to run.
+    pub steps: usize,
+    /// Time step (s).
+    pub dt: f64,
+    /// Integrator.
+    pub scheme: Scheme,
+    /// Physics (stretching, viscosity, free stream).
+    pub physics: Physics,
+    /// FMM tolerance.
+    pub fmm_tolerance: f64,
+    /// Particle spacing (m).
+    pub h: f64,
+    /// Particle core size σ (m).
+    pub sigma: f64,
+    /// VTK frame interval in steps (0: none).
+    pub output_every: usize,
+    /// The rings of the scene (in the modelled sector).
+    pub rings: Vec<Ring>,
+    /// Image copies.
+    pub images: Images,
+    /// The number of rotational copies (1 without images).
+    pub z: usize,
+}
+
+impl VpmCase {
+    /// Reads and validates a case file.
+    pub fn load(path: &Path) -> Result<Self, CaseError> {
+        let text = std::fs::read_to_string(path).map_err(|source| CaseError::Unreadable {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("case").to_string();
+        Self::parse(&text, path, &stem)
+    }
+
+    /// Validates the TOML `text` (`path` and `stem` name it in errors and outputs).
+    pub fn parse(text: &str, path: &Path, stem: &str) -> Result<Self, CaseError> {
+        let file: CaseFile = toml::from_str(text).map_err(|e| CaseError::Syntax {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let bad = |key: &str, value: String, hint: &'static str| CaseError::Value {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+            value,
+            hint,
+        };
+        if file.method != "vpm" {
+            return Err(CaseError::Method {
+                path: path.to_path_buf(),
+                method: file.method,
+            });
+        }
+        let v = file.vpm.ok_or_else(|| {
+            bad(
+                "vpm",
+                "(missing)".into(),
+                "a [vpm] table is required for method = \"vpm\"",
+            )
+        })?;
+        let positive = |key: &str, x: f64, hint: &'static str| {
+            if x.is_finite() && x > 0.0 {
+                Ok(x)
+            } else {
+                Err(bad(key, x.to_string(), hint))
+            }
+        };
+        let dt = positive("vpm.dt_s", v.dt_s, "a time step > 0 in seconds")?;
+        let h = positive("vpm.h_m", v.h_m, "a particle spacing > 0 in metres")?;
+        let overlap = positive(
+            "vpm.sigma_over_h",
+            v.sigma_over_h,
+            "a core overlap > 0, typically 1 to 2",
+        )?;
+        if !(v.viscosity_m2_s.is_finite() && v.viscosity_m2_s >= 0.0) {
+            return Err(bad(
+                "vpm.viscosity_m2_s",
+                v.viscosity_m2_s.to_string(),
+                "a kinematic viscosity ≥ 0 in m²/s",
+            ));
+        }
+        if !(v.fmm_tolerance > 0.0 && v.fmm_tolerance < 1.0) {
+            return Err(bad(
+                "vpm.fmm_tolerance",
+                v.fmm_tolerance.to_string(),
+                "a relative error in (0, 1), e.g. 1e-6",
+            ));
+        }
+        let scheme = match v.scheme.as_str() {
+            "euler" => Scheme::Euler,
+            "rk2" => Scheme::Rk2,
+            "rk3" => Scheme::Rk3,
+            other => {
+                return Err(bad(
+                    "vpm.scheme",
+                    format!("\"{other}\""),
+                    "one of \"euler\", \"rk2\", \"rk3\"",
+                ));
+            }
+        };
+        let stretching = match v.stretching.as_str() {
+            "off" => Stretching::Off,
+            "classic" => Stretching::Classic,
+            "transpose" => Stretching::Transpose,
+            "mixed" => Stretching::Mixed,
+            other => {
+                return Err(bad(
+                    "vpm.stretching",
+                    format!("\"{other}\""),
+                    "one of \"off\", \"classic\", \"transpose\", \"mixed\"",
+                ));
+            }
+        };
+        let finite3 = |key: &str, a: [f64; 3]| {
+            if a.iter().all(|c| c.is_finite()) {
+                Ok(Vec3::from(a))
+            } else {
+                Err(bad(key, format!("{a:?}"), "three finite numbers"))
+            }
+        };
+        let unit3 = |key: &str, a: [f64; 3]| {
+            let v = finite3(key, a)?;
+            if v.norm() > 0.0 {
+                Ok(v.normalize())
+            } else {
+                Err(bad(key, format!("{a:?}"), "a non-zero direction"))
+            }
+        };
+        let sigma = overlap * h;
+        if v.rings.is_empty() {
+            return Err(bad("vpm.rings", "[]".into(), "at least one [[vpm.rings]] entry"));
+        }
+        let mut rings = Vec::new();
+        for (i, r) in v.rings.iter().enumerate() {
+            let key = |k: &str| format!("vpm.rings[{i}].{k}");
+            let radius = positive(&key("radius_m"), r.radius_m, "a ring radius > 0 in metres")?;
+            let core = positive(&key("core_m"), r.core_m, "an effective core size > 0 in metres")?;
+            if !r.circulation_m2_s.is_finite() {
+                return Err(bad(
+                    &key("circulation_m2_s"),
+                    r.circulation_m2_s.to_string(),
+                    "a finite circulation",
+                ));
+            }
+            if core < sigma {
+                return Err(bad(
+                    &key("core_m"),
+                    core.to_string(),
+                    "at least the particle core σ = sigma_over_h · h_m (refine h_m or enlarge the core)",
+                ));
+            }
+            let mut ring = Ring::with_effective_core(radius, r.circulation_m2_s, core, sigma, h);
+            ring.centre = finite3(&key("centre_m"), r.centre_m)?;
+            ring.axis = unit3(&key("axis"), r.axis)?;
+            rings.push(ring);
+        }
+        let (images, z) = match &v.images {
+            None => (Images::none(), 1),
+            Some(im) => {
+                let axis = unit3("vpm.images.axis", im.axis)?;
+                let origin = finite3("vpm.images.origin_m", im.origin_m)?;
+                let images = Images::rotational(im.rotational, axis, origin).map_err(|_| {
+                    bad(
+                        "vpm.images.rotational",
+                        im.rotational.to_string(),
+                        "a number of copies Z ≥ 1",
+                    )
+                })?;
+                (images, im.rotational)
+            }
+        };
+        Ok(VpmCase {
+            name: file.name.unwrap_or_else(|| stem.to_string()),
+            steps: v.steps,
+            dt,
+            scheme,
+            physics: Physics {
+                freestream: finite3("vpm.freestream_m_s", v.freestream_m_s)?,
+                stretching,
+                viscosity: v.viscosity_m2_s,
+                ..Physics::default()
+            },
+            fmm_tolerance: v.fmm_tolerance,
+            h,
+            sigma,
+            output_every: v.output_every,
+            rings,
+            images,
+            z,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+method = "vpm"
+[vpm]
+steps = 3
+dt_s = 0.01
+h_m = 0.05
+[[vpm.rings]]
+radius_m = 1.0
+circulation_m2_s = 1.0
+core_m = 0.1
+"#;
+
+    fn parse(text: &str) -> Result<VpmCase, CaseError> {
+        VpmCase::parse(text, Path::new("t.toml"), "t")
+    }
+
+    #[test]
+    fn a_minimal_case_gets_its_defaults() {
+        let c = parse(GOOD).unwrap();
+        assert_eq!((c.name.as_str(), c.steps, c.z, c.scheme), ("t", 3, 1, Scheme::Rk3));
+        assert!((c.sigma - 0.06).abs() < 1e-15 && (c.fmm_tolerance - 1e-6).abs() < 1e-20);
+        assert_eq!(c.physics.stretching, Stretching::Classic);
+    }
+
+    /// Each class of bad input names its key.
+    #[test]
+    fn bad_cases_name_the_key() {
+        let unknown = parse(&GOOD.replace("dt_s", "dt")).unwrap_err().to_string();
+        assert!(
+            unknown.contains("unknown field `dt`") && unknown.contains("dt_s"),
+            "{unknown}"
+        );
+        let negative = parse(&GOOD.replace("dt_s = 0.01", "dt_s = -0.01"))
+            .unwrap_err()
+            .to_string();
+        assert!(negative.contains("vpm.dt_s = -0.01"), "{negative}");
+        let core = parse(&GOOD.replace("core_m = 0.1", "core_m = 0.01"))
+            .unwrap_err()
+            .to_string();
+        assert!(core.contains("vpm.rings[0].core_m"), "{core}");
+        let scheme = parse(&GOOD.replace("h_m = 0.05", "h_m = 0.05\nscheme = \"rk4\""))
+            .unwrap_err()
+            .to_string();
+        assert!(scheme.contains("vpm.scheme"), "{scheme}");
+        let method = parse(&GOOD.replace("\"vpm\"", "\"bem\"")).unwrap_err().to_string();
+        assert!(method.contains("not available yet"), "{method}");
+        let missing = VpmCase::load(Path::new("/nonexistent/case.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            missing.contains("cannot read case file /nonexistent/case.toml"),
+            "{missing}"
+        );
+        let images = parse(&format!("{GOOD}[vpm.images]\nrotational = 0\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(images.contains("vpm.images.rotational"), "{images}");
+    }
+}
