@@ -335,3 +335,113 @@ fn thousand_step_ring_stays_bounded() {
     let c = ring_centroid(&p, Vec3::z(), Vec3::zeros(), None);
     assert!((c.radius - 1.0).abs() < 0.05 && c.axial > 0.0, "{c:?}");
 }
+
+/// Cylindrical components (axial, radial, tangential) of α about the z axis, summed.
+fn cylindrical_sums(p: &Particles) -> (f64, f64, f64) {
+    let (mut a, mut r, mut t) = (0.0, 0.0, 0.0);
+    for (x, al) in p.x.iter().zip(&p.alpha) {
+        let e_r = Vec3::new(x.x, x.y, 0.0).normalize();
+        let e_t = Vec3::z().cross(&e_r);
+        a += al.z.abs();
+        r += al.dot(&e_r).abs();
+        t += al.dot(&e_t);
+    }
+    (a, r, t)
+}
+
+/// The sector lattice with Z = 1 on a ring about its axis: M4′ in the strip and cell indices keeps
+/// Σα_θ and the axial impulse ½Σ r α_θ to round-off (zeroth and first radial moments; the ring is
+/// far from the axis, where the weights are folded), the ring stays purely azimuthal, and its
+/// speed after redistribution (the impulse centroid's, from one evaluation) changes by < 1 %
+/// (the core is re-sampled on cells of h = 0.05 against σ_eff = 0.1).
+#[test]
+fn sector_lattice_keeps_a_ring_a_ring() {
+    let ring = Ring::with_effective_core(1.0, 1.0, 0.1, 0.06, 0.05);
+    let mut p = Particles::new(0.06).unwrap();
+    ring.add_to(&mut p).unwrap();
+    let speed = |p: &Particles| {
+        let mut rhs = Rhs::new(p.sigma, Physics::default(), Accuracy::Tolerance(1e-6), Images::none()).unwrap();
+        let mut rates = propwake::vpm::Rates::default();
+        rhs.evaluate(p, None, &mut rates).unwrap();
+        ring_centroid(p, Vec3::z(), Vec3::zeros(), Some(&rates.dx))
+            .speed
+            .unwrap()
+    };
+    let (u0, d0, c0) = (speed(&p), Diagnostics::of(&p, 0.0), cylindrical_sums(&p));
+    let lattice =
+        propwake::vpm::SectorLattice::new(0.05, Vec3::z(), Vec3::zeros(), Vec3::x(), 1, f64::NEG_INFINITY).unwrap();
+    let report = lattice.remesh(&mut p, 0.0);
+    assert_eq!(report.kept, 0);
+    let (d, c) = (Diagnostics::of(&p, 0.0), cylindrical_sums(&p));
+    assert!((c.2 / c0.2 - 1.0).abs() < 1e-13, "Σα_θ {} vs {}", c.2, c0.2);
+    assert!((d.linear_impulse.z / d0.linear_impulse.z - 1.0).abs() < 1e-13);
+    assert!(c.0 < 1e-13 * c.2 && c.1 < 1e-13 * c.2, "{c:?}");
+    let u = speed(&p);
+    assert!((u / u0 - 1.0).abs() < 0.01, "speed {u} vs {u0} before");
+    // Cells of a strip are about h long: the new particles' volumes are ≈ h³.
+    let mean_v = p.volume.iter().sum::<f64>() / p.len() as f64;
+    assert!((mean_v / 0.05f64.powi(3) - 1.0).abs() < 0.1, "{mean_v}");
+}
+
+/// One third of a ring in a Z = 3 sector: the stencils of particles near the faces wrap into the
+/// cells at the other face, so Σα_θ and the axial impulse are kept to round-off, cells at both faces
+/// are filled, and the field of the sector with rot:3 images at probes (the axis, inside and outside
+/// the ring) changes by < 1e-2 (re-sampling at h = σ_eff/2). Particles in front of x_start stay put.
+#[test]
+fn sector_lattice_wraps_across_the_periodic_faces() {
+    let ring = Ring::with_effective_core(1.0, 1.0, 0.1, 0.06, 0.05);
+    let mut all = Particles::new(0.06).unwrap();
+    ring.add_to(&mut all).unwrap();
+    let third = std::f64::consts::TAU / 3.0;
+    let mut p = all.clone();
+    p.retain(|x, _, _| x.y.atan2(x.x).rem_euclid(std::f64::consts::TAU) < third);
+    let images = Images::rotational(3, Vec3::z(), Vec3::zeros()).unwrap();
+    let probes = [
+        Vec3::new(0.0, 0.0, 0.3),
+        Vec3::new(0.5, 0.2, 0.1),
+        Vec3::new(-1.6, 0.3, -0.2),
+    ];
+    let field = |p: &Particles| {
+        let kernel = vortex_fmm::Gaussian::new(p.sigma).unwrap();
+        let s = vortex_fmm::Sources::new(&p.x).with_vortex(&p.alpha);
+        vortex_fmm::direct::evaluate_with_images(
+            &kernel,
+            &s,
+            vortex_fmm::Targets::Points(&probes),
+            &images,
+            vortex_fmm::Output::Velocity,
+            Par::Rayon,
+        )
+        .unwrap()
+        .velocity
+    };
+    let (u0, d0, c0) = (field(&p), Diagnostics::of(&p, 0.0), cylindrical_sums(&p));
+    let lattice =
+        propwake::vpm::SectorLattice::new(0.05, Vec3::z(), Vec3::zeros(), Vec3::x(), 3, f64::NEG_INFINITY).unwrap();
+    lattice.remesh(&mut p, 0.0);
+    let (u, d, c) = (field(&p), Diagnostics::of(&p, 0.0), cylindrical_sums(&p));
+    assert!((c.2 / c0.2 - 1.0).abs() < 1e-13);
+    assert!((d.linear_impulse.z / d0.linear_impulse.z - 1.0).abs() < 1e-13);
+    let angles: Vec<f64> =
+        p.x.iter()
+            .map(|x| x.y.atan2(x.x).rem_euclid(std::f64::consts::TAU))
+            .collect();
+    assert!(
+        angles.iter().all(|&a| a < third),
+        "every new particle lies in the sector"
+    );
+    assert!(
+        angles.iter().any(|&a| a < 0.02) && angles.iter().any(|&a| a > third - 0.02),
+        "both faces filled"
+    );
+    for (a, b) in u.iter().zip(&u0) {
+        assert!((a - b).norm() < 1e-2 * b.norm(), "{a} vs {b}");
+    }
+    // Only what is behind x_start moves.
+    let mut q = all.clone();
+    q.retain(|x, _, _| x.y.atan2(x.x).rem_euclid(std::f64::consts::TAU) < third);
+    let front = q.x.iter().filter(|x| x.z < 0.0).count();
+    let behind = propwake::vpm::SectorLattice::new(0.05, Vec3::z(), Vec3::zeros(), Vec3::x(), 3, 0.0).unwrap();
+    let report = behind.remesh(&mut q, 0.0);
+    assert_eq!(report.kept, front);
+}

@@ -8,7 +8,7 @@
 //!   pair sum; each term only when the scene asks for it.
 //! * [`viscous`]: particle strength exchange (Degond & Mas-Gallic 1989).
 //! * [`integrate`]: Euler, RK2, low-storage RK3 (Williamson 1980) and the time-step check.
-//! * [`remesh`]: M4′ redistribution onto a Cartesian lattice (Monaghan 1985).
+//! * [`remesh`]: M4′ redistribution onto a Cartesian lattice or a propeller sector (Monaghan 1985).
 //! * [`diagnostics`]: Σα, impulses, enstrophy, divergence, blow-up detection.
 //! * [`scenes`]: a Gaussian-core vortex ring and a Gaussian blob on lattices.
 //! * [`simulation`]: a run of a case file with its outputs (summary, diagnostics CSV, VTK).
@@ -29,5 +29,5 @@ pub use diagnostics::{BlowUpGuard, Diagnostics};
 pub use error::VpmError;
 pub use integrate::{Scheme, StepCheck, StepReport, Stepper};
 pub use particles::Particles;
-pub use remesh::Lattice;
+pub use remesh::{Lattice, SectorLattice};
 pub use rhs::{ExternalField, Physics, Rates, Rhs, Stretching, Timing};

@@ -141,3 +141,153 @@ mod tests {
         assert!(m4prime(2.5).abs() < 1e-300 && m4prime(-3.0).abs() < 1e-300);
     }
 }
+
+/// The propeller's sector lattice (paper §3.2, Figure 3): one of Z sectors about `axis`, cut into
+/// cells of axial and radial size h; every radial strip j (r in [j h, (j+1) h]) is cut into
+/// n_j = max(1, round((j + ½) Δθ)) tangential cells of angle Δθ/n_j (Δθ = 2π/Z), so that each cell's
+/// arc is ≈ h. New particles sit at the cell centres with the cell's volume h² (j + ½) h Δθ/n_j.
+///
+/// Interpolation is M4′ in the axial index, the radial strip index and, inside each strip, the
+/// tangential index, applied to the strengths' cylindrical components (α_axial, α_r, α_θ), which
+/// a rotation about the axis leaves unchanged: so the tangential stencil wraps across the sector's
+/// periodic faces (a particle near one face feeds the cells at the other), and a particle that has
+/// left the sector re-enters it rotated. Weights of strips inside the axis (j < 0) are folded onto
+/// the first strip, which keeps the strength but not the radial moment there. Only particles at or
+/// behind `x_start` (axial coordinate, the paper's x_rds) are redistributed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SectorLattice {
+    /// Cell size h.
+    pub h: f64,
+    /// Unit axis (axial direction).
+    pub axis: Vec3,
+    /// A point of the axis; axial coordinates are measured from it.
+    pub origin: Vec3,
+    /// Unit direction ⊥ axis where the sector starts (θ = 0).
+    pub e1: Vec3,
+    /// Number of sectors Z (the sector spans 2π/Z).
+    pub z: usize,
+    /// Axial coordinate where redistribution begins.
+    pub x_start: f64,
+}
+
+impl SectorLattice {
+    /// A sector lattice; `e1` is made orthogonal to the axis.
+    ///
+    /// # Errors
+    /// [`VpmError::InvalidSetting`] for h not finite and > 0, Z = 0, a zero axis, or `e1` parallel
+    /// to the axis.
+    pub fn new(h: f64, axis: Vec3, origin: Vec3, e1: Vec3, z: usize, x_start: f64) -> Result<Self, VpmError> {
+        let bad = |what, value, hint| Err(VpmError::InvalidSetting { what, value, hint });
+        if !(h.is_finite() && h > 0.0) {
+            return bad("sector lattice spacing h", h, "a finite length > 0");
+        }
+        if z == 0 {
+            return bad("sector count Z", 0.0, "at least 1 (the number of blades)");
+        }
+        let n = axis.norm();
+        if !(n > 0.0 && n.is_finite()) {
+            return bad("sector axis length", n, "a non-zero direction");
+        }
+        let axis = axis / n;
+        let e1 = e1 - axis * e1.dot(&axis);
+        if !(e1.norm() > 1e-12) {
+            return bad(
+                "sector start direction (component ⊥ axis)",
+                e1.norm(),
+                "a direction not parallel to the axis",
+            );
+        }
+        Ok(Self {
+            h,
+            axis,
+            origin,
+            e1: e1.normalize(),
+            z,
+            x_start,
+        })
+    }
+
+    fn cells_in_strip(&self, j: i64) -> i64 {
+        let dtheta = std::f64::consts::TAU / self.z as f64;
+        (((j as f64 + 0.5) * dtheta).round() as i64).max(1)
+    }
+
+    /// Redistributes the particles at or behind `x_start` onto the sector's cells, keeps the
+    /// others, and drops cells with |α| below `threshold` × the largest.
+    pub fn remesh(&self, p: &mut Particles, threshold: f64) -> RemeshReport {
+        let tau = std::f64::consts::TAU;
+        let dtheta = tau / self.z as f64;
+        let e2 = self.axis.cross(&self.e1);
+        let h = self.h;
+        let mut nodes: HashMap<[i64; 3], Vec3> = HashMap::with_capacity(8 * p.len());
+        let mut report = RemeshReport::default();
+        let behind = |x: Vec3| (x - self.origin).dot(&self.axis) >= self.x_start;
+        let stencil = |s: f64| {
+            let base = s.floor() as i64 - 1;
+            let w: [f64; 4] = std::array::from_fn(|k| m4prime(s - (base + k as i64) as f64));
+            (base, w)
+        };
+        for i in 0..p.len() {
+            if !behind(p.x[i]) {
+                continue;
+            }
+            report.redistributed += 1;
+            let rel = p.x[i] - self.origin;
+            let a = rel.dot(&self.axis);
+            let radial = rel - self.axis * a;
+            let r = radial.norm();
+            let (e_r, theta) = if r > 0.0 {
+                let e_r = radial / r;
+                (e_r, e_r.dot(&e2).atan2(e_r.dot(&self.e1)).rem_euclid(dtheta))
+            } else {
+                (self.e1, 0.0)
+            };
+            let e_t = self.axis.cross(&e_r);
+            let al = p.alpha[i];
+            let cyl = Vec3::new(al.dot(&self.axis), al.dot(&e_r), al.dot(&e_t));
+            let (ia, wa) = stencil(a / h - 0.5);
+            let (jr, wr) = stencil(r / h - 0.5);
+            for (dj, wj) in wr.iter().enumerate() {
+                let j = (jr + dj as i64).max(0);
+                let n = self.cells_in_strip(j);
+                let (kt, wt) = stencil(theta / (dtheta / n as f64) - 0.5);
+                for (dk, wk) in wt.iter().enumerate() {
+                    let k = (kt + dk as i64).rem_euclid(n);
+                    for (di, wi) in wa.iter().enumerate() {
+                        let w = wi * wj * wk;
+                        if w != 0.0 {
+                            *nodes.entry([ia + di as i64, j, k]).or_insert_with(Vec3::zeros) += cyl * w;
+                        }
+                    }
+                }
+            }
+        }
+        p.retain(|x, _, _| !behind(x));
+        report.kept = p.len();
+        let mut nodes: Vec<([i64; 3], Vec3)> = nodes.into_iter().collect();
+        nodes.sort_unstable_by_key(|(k, _)| *k);
+        let max = nodes.iter().map(|(_, a)| a.norm()).fold(0.0, f64::max);
+        let (mut total, mut lost) = (0.0, 0.0);
+        for ([i, j, k], cyl) in nodes {
+            let m = cyl.norm();
+            total += m;
+            if m < threshold * max || m == 0.0 {
+                report.dropped += 1;
+                lost += m;
+                continue;
+            }
+            let n = self.cells_in_strip(j);
+            let dphi = dtheta / n as f64;
+            let phi = (k as f64 + 0.5) * dphi;
+            let e_r = self.e1 * phi.cos() + e2 * phi.sin();
+            let e_t = self.axis.cross(&e_r);
+            let r = (j as f64 + 0.5) * h;
+            let x = self.origin + self.axis * ((i as f64 + 0.5) * h) + e_r * r;
+            let alpha = self.axis * cyl.x + e_r * cyl.y + e_t * cyl.z;
+            p.push(x, alpha, h * h * r * dphi);
+            report.created += 1;
+        }
+        report.dropped_fraction = if total > 0.0 { lost / total } else { 0.0 };
+        report
+    }
+}
