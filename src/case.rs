@@ -16,6 +16,10 @@
 //! h_m = 0.025                # lattice spacing of the scene's particles
 //! sigma_over_h = 1.2         # particle core σ = sigma_over_h · h
 //! output_every = 10          # VTK frame every so many steps (0: none)
+//! remesh_every = 0           # M4′ redistribution every so many steps (0: never)
+//! remesh_threshold = 1e-4    # drop lattice nodes below this fraction of the largest |α|
+//! remesh_start_m = -1e300    # redistribute only at or behind this axial coordinate
+//! delete_behind_m = 1e300    # delete particles beyond this axial coordinate
 //! [[vpm.rings]]
 //! radius_m = 1.0
 //! circulation_m2_s = 1.0
@@ -104,6 +108,14 @@ struct VpmFile {
     #[serde(default)]
     output_every: usize,
     #[serde(default)]
+    remesh_every: usize,
+    #[serde(default = "default_threshold")]
+    remesh_threshold: f64,
+    #[serde(default = "default_far_behind")]
+    remesh_start_m: f64,
+    #[serde(default = "default_far_ahead")]
+    delete_behind_m: f64,
+    #[serde(default)]
     freestream_m_s: [f64; 3],
     rings: Vec<RingFile>,
     images: Option<ImagesFile>,
@@ -143,6 +155,15 @@ fn default_tolerance() -> f64 {
 fn default_overlap() -> f64 {
     1.2
 }
+fn default_threshold() -> f64 {
+    1e-4
+}
+fn default_far_behind() -> f64 {
+    f64::NEG_INFINITY
+}
+fn default_far_ahead() -> f64 {
+    f64::INFINITY
+}
 fn default_axis() -> [f64; 3] {
     [0.0, 0.0, 1.0]
 }
@@ -174,6 +195,32 @@ pub struct VpmCase {
     pub images: Images,
     /// The number of rotational copies (1 without images).
     pub z: usize,
+    /// Redistribution (None: never).
+    pub remesh: Option<Remesh>,
+    /// Particles beyond this axial coordinate (along the images' axis, or z) are deleted.
+    pub delete_behind: f64,
+}
+
+/// When and how the particles are redistributed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Remesh {
+    /// Every so many steps.
+    pub every: usize,
+    /// Relative strength threshold of the kept nodes.
+    pub threshold: f64,
+    /// Axial coordinate where redistribution begins.
+    pub start: f64,
+    /// The lattice: a Cartesian one through the origin, or (with rotational images) the sector.
+    pub lattice: LatticeKind,
+}
+
+/// The lattice of a redistribution.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LatticeKind {
+    /// Cartesian, spacing h, through the origin; `start` is along z.
+    Cartesian(crate::vpm::Lattice),
+    /// The propeller's sector lattice about the images' axis.
+    Sector(crate::vpm::SectorLattice),
 }
 
 impl VpmCase {
@@ -308,11 +355,27 @@ impl VpmCase {
             ring.axis = unit3(&key("axis"), r.axis)?;
             rings.push(ring);
         }
+        if !(v.remesh_threshold.is_finite() && (0.0..1.0).contains(&v.remesh_threshold)) {
+            return Err(bad(
+                "vpm.remesh_threshold",
+                v.remesh_threshold.to_string(),
+                "a fraction in [0, 1), e.g. 1e-4",
+            ));
+        }
+        if v.remesh_start_m.is_nan() || v.delete_behind_m.is_nan() {
+            return Err(bad(
+                "vpm.remesh_start_m / delete_behind_m",
+                "NaN".into(),
+                "an axial coordinate in metres",
+            ));
+        }
+        let mut sector_axis = None;
         let (images, z) = match &v.images {
             None => (Images::none(), 1),
             Some(im) => {
                 let axis = unit3("vpm.images.axis", im.axis)?;
                 let origin = finite3("vpm.images.origin_m", im.origin_m)?;
+                sector_axis = Some((axis, origin));
                 let images = Images::rotational(im.rotational, axis, origin).map_err(|_| {
                     bad(
                         "vpm.images.rotational",
@@ -323,6 +386,24 @@ impl VpmCase {
                 (images, im.rotational)
             }
         };
+        let remesh = (v.remesh_every > 0).then(|| {
+            let lattice = match sector_axis {
+                Some((axis, origin)) => {
+                    let e1 = if axis.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
+                    LatticeKind::Sector(
+                        crate::vpm::SectorLattice::new(h, axis, origin, e1, z, v.remesh_start_m)
+                            .expect("h, Z and the axis were validated"),
+                    )
+                }
+                None => LatticeKind::Cartesian(crate::vpm::Lattice::new(h, Vec3::zeros()).expect("h > 0")),
+            };
+            Remesh {
+                every: v.remesh_every,
+                threshold: v.remesh_threshold,
+                start: v.remesh_start_m,
+                lattice,
+            }
+        });
         Ok(VpmCase {
             name: file.name.unwrap_or_else(|| stem.to_string()),
             steps: v.steps,
@@ -341,7 +422,17 @@ impl VpmCase {
             rings,
             images,
             z,
+            remesh,
+            delete_behind: v.delete_behind_m,
         })
+    }
+
+    /// The axis along which `remesh_start_m` and `delete_behind_m` are measured, and its origin.
+    pub fn axial_frame(&self) -> (Vec3, Vec3) {
+        match self.remesh.map(|r| r.lattice) {
+            Some(LatticeKind::Sector(s)) => (s.axis, s.origin),
+            _ => (Vec3::z(), Vec3::zeros()),
+        }
     }
 }
 
@@ -371,6 +462,13 @@ core_m = 0.1
         assert_eq!((c.name.as_str(), c.steps, c.z, c.scheme), ("t", 3, 1, Scheme::Rk3));
         assert!((c.sigma - 0.06).abs() < 1e-15 && (c.fmm_tolerance - 1e-6).abs() < 1e-20);
         assert_eq!(c.physics.stretching, Stretching::Classic);
+        assert!(c.remesh.is_none() && c.delete_behind == f64::INFINITY);
+        let sector = parse(&format!(
+            "{}[vpm.images]\nrotational = 5\n",
+            GOOD.replace("h_m = 0.05", "h_m = 0.05\nremesh_every = 4")
+        ))
+        .unwrap();
+        assert!(matches!(sector.remesh.unwrap().lattice, LatticeKind::Sector(s) if s.z == 5));
     }
 
     /// Each class of bad input names its key.

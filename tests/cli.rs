@@ -25,6 +25,7 @@ viscosity_m2_s = 1e-4
 fmm_tolerance = 1e-4
 h_m = 0.1
 output_every = 2
+remesh_every = 2
 [[vpm.rings]]
 radius_m = 1.0
 circulation_m2_s = 1.0
@@ -70,11 +71,17 @@ fn run_writes_summary_diagnostics_and_frames() {
     assert_eq!(summary["method"], "vpm");
     assert_eq!(summary["steps"], 4);
     assert!(summary["stopped"].is_null());
+    let remeshes = summary["remeshes"].as_array().unwrap();
+    assert_eq!(remeshes.len(), 2, "steps 2 and 4");
+    assert!(remeshes.iter().all(|r| r["created"].as_u64().unwrap() > 0));
     let csv = std::fs::read_to_string(folder.join("diagnostics.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 5, "header + steps 0..=4");
+    // Each frame holds the particles the CSV row of its step counts (redistribution changes them).
+    let counts: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').nth(2).unwrap()).collect();
+    assert_eq!(counts[4], summary["n_particles"].to_string());
     for k in [0, 2, 4] {
         let vtk = std::fs::read_to_string(folder.join(format!("particles_{k:05}.vtk"))).unwrap();
-        assert!(vtk.contains(&format!("POINTS {} double", summary["n_particles"])));
+        assert!(vtk.contains(&format!("POINTS {} double", counts[k])), "frame {k}");
     }
     assert!(!folder.join("particles_00001.vtk").exists());
     assert!(

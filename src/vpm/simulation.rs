@@ -11,7 +11,7 @@ use std::time::Instant;
 use serde_json::json;
 use vortex_fmm::Accuracy;
 
-use crate::case::VpmCase;
+use crate::case::{LatticeKind, VpmCase};
 use crate::output::{vtk, write_atomic};
 use crate::vpm::diagnostics::{BlowUpGuard, Diagnostics};
 use crate::vpm::error::VpmError;
@@ -67,6 +67,7 @@ pub fn run(case: &VpmCase, out_root: &Path, mut progress: impl FnMut(&str)) -> R
     csv.push_str(&format!("0,{}\n", d0.csv_row()));
     let mut step_times = Vec::with_capacity(case.steps);
     let mut warnings = Vec::new();
+    let mut remesh_log = Vec::new();
     let mut failure = None;
     let frame = |k: usize, p: &Particles, t: f64| {
         write(
@@ -86,7 +87,29 @@ pub fn run(case: &VpmCase, out_root: &Path, mut progress: impl FnMut(&str)) -> R
         });
         step_times.push(t_step.elapsed().as_secs_f64());
         match result {
-            Ok((report, d)) => {
+            Ok((report, mut d)) => {
+                let (axis, origin) = case.axial_frame();
+                let before = p.len();
+                p.retain(|x, _, _| (x - origin).dot(&axis) <= case.delete_behind);
+                let mut changed = p.len() < before;
+                if let Some(r) = case.remesh
+                    && k % r.every == 0
+                {
+                    let rep = match r.lattice {
+                        LatticeKind::Cartesian(l) => {
+                            l.remesh(&mut p, r.threshold, |x| (x - origin).dot(&axis) >= r.start)
+                        }
+                        LatticeKind::Sector(l) => l.remesh(&mut p, r.threshold),
+                    };
+                    remesh_log.push(
+                        json!({"step": k, "redistributed": rep.redistributed, "created": rep.created,
+                                           "dropped_fraction": rep.dropped_fraction}),
+                    );
+                    changed = true;
+                }
+                if changed {
+                    d = Diagnostics::of(&p, stepper.t);
+                }
                 csv.push_str(&format!("{k},{}\n", d.csv_row()));
                 for w in report.warnings {
                     progress(&format!("warning: {w}"));
@@ -127,7 +150,7 @@ pub fn run(case: &VpmCase, out_root: &Path, mut progress: impl FnMut(&str)) -> R
                               "max_alpha": d0.max_alpha},
         "diagnostics_end": {"total_alpha": d.total_alpha.as_slice(), "linear_impulse": d.linear_impulse.as_slice(),
                             "angular_impulse": d.angular_impulse.as_slice(), "enstrophy": d.enstrophy, "max_alpha": d.max_alpha},
-        "warnings": warnings, "stopped": failure.as_ref().map(|e| e.to_string()),
+        "warnings": warnings, "stopped": failure.as_ref().map(|e| e.to_string()), "remeshes": remesh_log,
     });
     write(
         dir.join("summary.json"),
