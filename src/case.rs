@@ -20,6 +20,7 @@
 //! remesh_threshold = 1e-4    # drop lattice nodes below this fraction of the largest |α|
 //! remesh_start_m = -1e300    # redistribute only at or behind this axial coordinate
 //! delete_behind_m = 1e300    # delete particles beyond this axial coordinate
+//! relax_time_s = 0.0         # divergence relaxation time τ (0: off; needs stretching)
 //! [[vpm.rings]]
 //! radius_m = 1.0
 //! circulation_m2_s = 1.0
@@ -116,6 +117,8 @@ struct VpmFile {
     #[serde(default = "default_far_ahead")]
     delete_behind_m: f64,
     #[serde(default)]
+    relax_time_s: f64,
+    #[serde(default)]
     freestream_m_s: [f64; 3],
     rings: Vec<RingFile>,
     images: Option<ImagesFile>,
@@ -199,6 +202,8 @@ pub struct VpmCase {
     pub remesh: Option<Remesh>,
     /// Particles beyond this axial coordinate (along the images' axis, or z) are deleted.
     pub delete_behind: f64,
+    /// Divergence relaxation time τ (s), if on.
+    pub relax: Option<f64>,
 }
 
 /// When and how the particles are redistributed.
@@ -369,6 +374,17 @@ impl VpmCase {
                 "an axial coordinate in metres",
             ));
         }
+        let relax = match v.relax_time_s {
+            0.0 => None,
+            tau if tau.is_finite() && tau >= dt && stretching != Stretching::Off => Some(tau),
+            tau => {
+                return Err(bad(
+                    "vpm.relax_time_s",
+                    tau.to_string(),
+                    "0 (off) or a time ≥ dt_s, with stretching on (relaxation uses ∇u)",
+                ));
+            }
+        };
         let mut sector_axis = None;
         let (images, z) = match &v.images {
             None => (Images::none(), 1),
@@ -424,6 +440,7 @@ impl VpmCase {
             z,
             remesh,
             delete_behind: v.delete_behind_m,
+            relax,
         })
     }
 

@@ -445,3 +445,43 @@ fn sector_lattice_wraps_across_the_periodic_faces() {
     let report = behind.remesh(&mut q, 0.0);
     assert_eq!(report.kept, front);
 }
+
+/// The divergence diagnostic is small for a resolved ring and grows with white-noise strengths;
+/// relaxation with Δt/τ = 1 replaces α by (∇ × u) V, which removes most of the noise's divergence;
+/// with τ = 10 Δt it moves a tenth of the way. A τ below Δt is refused.
+#[test]
+fn divergence_diagnostic_and_relaxation() {
+    use propwake::vpm::diagnostics::relative_divergence;
+    use propwake::vpm::relax::relax;
+    let ring = Ring::with_effective_core(1.0, 1.0, 0.1, 0.06, 0.05);
+    let mut clean = Particles::new(0.06).unwrap();
+    ring.add_to(&mut clean).unwrap();
+    let none = Images::none();
+    let div_clean = relative_divergence(&clean, 5.0, &none, Par::Rayon).unwrap();
+    let mut noisy = clean.clone();
+    let mut rng = vortex_fmm::testing::SplitMix64::new(8);
+    let scale = clean.alpha.iter().map(|a| a.norm()).fold(0.0, f64::max);
+    for a in noisy.alpha.iter_mut() {
+        *a += rng.in_ball() * (0.3 * scale);
+    }
+    let div_noisy = relative_divergence(&noisy, 5.0, &none, Par::Rayon).unwrap();
+    assert!(div_clean < 0.05, "clean ring: {div_clean}");
+    assert!(div_noisy > 5.0 * div_clean, "noisy {div_noisy} vs clean {div_clean}");
+
+    let mut rhs = Rhs::new(0.06, Physics::default(), Accuracy::Tolerance(1e-6), none.clone()).unwrap();
+    let mut rates = propwake::vpm::Rates::default();
+    rhs.evaluate(&noisy, None, &mut rates).unwrap();
+    let mut partial = noisy.clone();
+    relax(&mut partial, &rates.gradient, 0.1, 1.0).unwrap();
+    let mut full = noisy.clone();
+    relax(&mut full, &rates.gradient, 0.1, 0.1).unwrap();
+    let div_full = relative_divergence(&full, 5.0, &none, Par::Rayon).unwrap();
+    assert!(div_full < 0.5 * div_noisy, "after relaxation {div_full} vs {div_noisy}");
+    for i in 0..noisy.len() {
+        let step = partial.alpha[i] - noisy.alpha[i];
+        let whole = full.alpha[i] - noisy.alpha[i];
+        assert!((step * 10.0 - whole).norm() <= 1e-12 * (1.0 + whole.norm()));
+    }
+    assert!(relax(&mut full, &rates.gradient, 0.1, 0.05).is_err());
+    assert!(relax(&mut full, &rates.gradient[1..], 0.1, 1.0).is_err());
+}

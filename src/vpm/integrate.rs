@@ -73,6 +73,9 @@ pub struct Stepper {
     pub check: StepCheck,
     /// Simulation time.
     pub t: f64,
+    /// Divergence relaxation time τ ([`crate::vpm::relax`]), applied at the start of each step with
+    /// the first stage's ∇u (needs stretching, which computes ∇u); None: off.
+    pub relax: Option<f64>,
     rates: Rates,
     qx: Vec<Vec3>,
     qa: Vec<Vec3>,
@@ -139,6 +142,9 @@ impl Stepper {
         }
         self.x0.clone_from(&p.x);
         self.a0.clone_from(&p.alpha);
+        if let Some(tau) = self.relax {
+            crate::vpm::relax::relax(p, &self.rates.gradient, dt, tau)?;
+        }
         if let Err(e) = self.advance(p, dt, rhs, external) {
             // A later stage failed: the particles go back to the start of the step.
             p.x.clone_from(&self.x0);

@@ -61,6 +61,7 @@ pub fn run(case: &VpmCase, out_root: &Path, mut progress: impl FnMut(&str)) -> R
         case.images.clone(),
     )?;
     let mut stepper = Stepper::new(case.scheme);
+    stepper.relax = case.relax;
     let d0 = Diagnostics::of(&p, 0.0);
     let guard = BlowUpGuard::default();
     let mut csv = format!("step,{}\n", Diagnostics::CSV_HEADER);

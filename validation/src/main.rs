@@ -42,6 +42,7 @@ fn main() -> ExitCode {
         "blob-diffusion" => vpm::blob_diffusion(args.quick),
         "vpm-step" => vpm::step_time(args.quick),
         "leapfrog" => vpm::leapfrog(args.quick),
+        "ring-viscous" => vpm::ring_viscous(args.quick),
         other => Err(format!(
             "unknown case '{other}': available cases are fmm-tradeoff, fmm3d, ring-speed, blob-diffusion, \
              vpm-step (the BEM and hybrid cases of DESIGN §6 come with their issues)"

@@ -329,3 +329,72 @@ pub fn leapfrog(quick: bool) -> Result<Value, String> {
         "t_run_s": start.elapsed().as_secs_f64(), "history": rows,
     }))
 }
+
+/// `ring-viscous`: a Gaussian ring (Γ = 1, R = 1, σ₀/R = 0.1) with ν = 0.004, classic stretching
+/// and PSE, RK3, M4′ redistribution every 5 steps (so that the particles follow the spreading core;
+/// it keeps the impulse centroid Z exactly, a quadratic moment); its speed over windows of 5 steps
+/// against Saffman's formula with the diffused core σ(t)² = σ₀² + 2νt, and its circulation
+/// Γ = Σ α_θ/(2πr) against its start.
+pub fn ring_viscous(quick: bool) -> Result<Value, String> {
+    let (sigma0, nu) = (0.1, 0.004);
+    let (h, dt, steps) = if quick { (0.07, 0.08, 10) } else { (0.05, 0.04, 50) };
+    let sigma = 1.2 * h;
+    let ring = Ring::with_effective_core(1.0, 1.0, sigma0, sigma, h);
+    let mut p = Particles::new(sigma).map_err(err)?;
+    ring.add_to(&mut p).map_err(err)?;
+    let physics = Physics {
+        viscosity: nu,
+        ..Physics::default()
+    };
+    let mut rhs = Rhs::new(sigma, physics, Accuracy::Tolerance(1e-6), Images::none()).map_err(err)?;
+    let mut stepper = Stepper::new(Scheme::Rk3);
+    let circulation = |p: &Particles| -> f64 {
+        p.x.iter()
+            .zip(&p.alpha)
+            .map(|(x, a)| {
+                let r = x.x.hypot(x.y);
+                let e_t = Vec3::new(-x.y / r, x.x / r, 0.0);
+                a.dot(&e_t) / (std::f64::consts::TAU * r)
+            })
+            .sum()
+    };
+    let gamma0 = circulation(&p);
+    let lattice = propwake::vpm::Lattice::new(h, Vec3::zeros()).map_err(err)?;
+    let start = Instant::now();
+    let mut z_prev = ring_centroid(&p, Vec3::z(), Vec3::zeros(), None).axial;
+    let mut t_prev = 0.0;
+    let mut rows = Vec::new();
+    let mut worst: f64 = 0.0;
+    for k in 1..=steps {
+        stepper.step(&mut p, dt, &mut rhs, None).map_err(err)?;
+        if k % 5 == 0 {
+            let z = ring_centroid(&p, Vec3::z(), Vec3::zeros(), None).axial;
+            let t_mid = 0.5 * (t_prev + stepper.t);
+            let speed = (z - z_prev) / (stepper.t - t_prev);
+            let s_t = (sigma0 * sigma0 + 2.0 * nu * t_mid).sqrt();
+            let mut r_t = ring;
+            r_t.core = (s_t * s_t - sigma * sigma).sqrt();
+            let saffman = r_t.saffman_speed();
+            let inviscid = ring.saffman_speed();
+            worst = worst.max((speed / saffman - 1.0).abs());
+            rows.push(
+                json!({"t_mid": t_mid, "speed": speed, "saffman_viscous": saffman, "saffman_inviscid_sigma0": inviscid,
+                             "sigma_t": s_t, "rel_err": speed / saffman - 1.0, "circulation": circulation(&p)}),
+            );
+            z_prev = z;
+            t_prev = stepper.t;
+            lattice.remesh(&mut p, 1e-5, |_| true);
+        }
+    }
+    let gamma_drift = circulation(&p) / gamma0 - 1.0;
+    let goal = 0.02;
+    Ok(json!({
+        "case": "ring-viscous",
+        "reference": "Saffman (1970) with the viscously growing core σ(t)² = σ₀² + 2νt; circulation conserved",
+        "value": rows.last().map(|r| r["speed"].clone()), "rel_err": worst, "goal": goal, "pass": worst <= goal,
+        "quick": quick, "n_end": p.len(), "h": h, "sigma": sigma, "sigma0": sigma0, "nu": nu, "dt": dt, "steps": steps,
+        "remesh_every": 5, "remesh_threshold": 1e-5,
+        "circulation_start": gamma0, "circulation_rel_change": gamma_drift,
+        "t_run_s": start.elapsed().as_secs_f64(), "windows": rows,
+    }))
+}
