@@ -12,6 +12,7 @@
 //! scheme = "rk3"             # euler | rk2 | rk3
 //! stretching = "classic"     # off | classic | transpose | mixed
 //! viscosity_m2_s = 0.0       # 0: inviscid (no PSE)
+//! subgrid_cs = 0.0           # Cottet's subgrid model, Smagorinsky-equivalent C_s (0: off)
 //! fmm_tolerance = 1e-6       # relative L2 error of u and ∇u
 //! h_m = 0.025                # lattice spacing of the scene's particles
 //! sigma_over_h = 1.2         # particle core σ = sigma_over_h · h
@@ -101,6 +102,8 @@ struct VpmFile {
     stretching: String,
     #[serde(default)]
     viscosity_m2_s: f64,
+    #[serde(default)]
+    subgrid_cs: f64,
     #[serde(default = "default_tolerance")]
     fmm_tolerance: f64,
     h_m: f64,
@@ -285,6 +288,13 @@ impl VpmCase {
                 "a kinematic viscosity ≥ 0 in m²/s",
             ));
         }
+        if !(v.subgrid_cs.is_finite() && v.subgrid_cs >= 0.0) {
+            return Err(bad(
+                "vpm.subgrid_cs",
+                v.subgrid_cs.to_string(),
+                "a Smagorinsky constant ≥ 0 (typically 0.1 to 0.2; 0: no subgrid model)",
+            ));
+        }
         if !(v.fmm_tolerance > 0.0 && v.fmm_tolerance < 1.0) {
             return Err(bad(
                 "vpm.fmm_tolerance",
@@ -429,6 +439,7 @@ impl VpmCase {
                 freestream: finite3("vpm.freestream_m_s", v.freestream_m_s)?,
                 stretching,
                 viscosity: v.viscosity_m2_s,
+                subgrid_cs: v.subgrid_cs,
                 ..Physics::default()
             },
             fmm_tolerance: v.fmm_tolerance,
@@ -521,5 +532,11 @@ core_m = 0.1
             .unwrap_err()
             .to_string();
         assert!(images.contains("vpm.images.rotational"), "{images}");
+        let subgrid = parse(&GOOD.replace("h_m = 0.05", "h_m = 0.05\nsubgrid_cs = -0.1"))
+            .unwrap_err()
+            .to_string();
+        assert!(subgrid.contains("vpm.subgrid_cs = -0.1"), "{subgrid}");
+        let on = parse(&GOOD.replace("h_m = 0.05", "h_m = 0.05\nsubgrid_cs = 0.15")).unwrap();
+        assert!((on.physics.subgrid_cs - 0.15).abs() < 1e-15);
     }
 }

@@ -485,3 +485,51 @@ fn divergence_diagnostic_and_relaxation() {
     assert!(relax(&mut full, &rates.gradient, 0.1, 0.05).is_err());
     assert!(relax(&mut full, &rates.gradient[1..], 0.1, 1.0).is_err());
 }
+
+/// Cottet's subgrid model through the right-hand side: switched on by `subgrid_cs`, it adds exactly
+/// the model's rates computed from the particles' velocities (round-off: the same sums), it
+/// conserves Σα (antisymmetric exchange), and it only removes enstrophy: with ω_p = α_p/V_p,
+/// d/dt Σ|α_p|²/V_p = −(C/σ²) Σ_pq K_pq V_p V_q |ω_q − ω_p|² ≤ 0 for the weight K ≥ 0.
+#[test]
+fn subgrid_model_is_wired_conservative_and_dissipative() {
+    use propwake::vpm::Rates;
+    use propwake::vpm::subgrid::cottet;
+    let ring = Ring::with_effective_core(1.0, 1.0, 0.2, 0.12, 0.1);
+    let mut p = Particles::new(0.12).unwrap();
+    ring.add_to(&mut p).unwrap();
+    let rates_with = |cs: f64| -> Rates {
+        let physics = Physics {
+            stretching: Stretching::Off,
+            subgrid_cs: cs,
+            ..Physics::default()
+        };
+        let mut rhs = Rhs::new(p.sigma, physics, Accuracy::Tolerance(1e-8), Images::none()).unwrap();
+        let mut out = Rates::default();
+        rhs.evaluate(&p, None, &mut out).unwrap();
+        out
+    };
+    let (off, on) = (rates_with(0.0), rates_with(0.15));
+    let model = cottet(&p, &off.dx, 0.15, 5.0, &Images::none(), Par::Rayon).unwrap();
+    let scale = model.iter().map(|m| m.norm()).fold(0.0, f64::max);
+    assert!(scale > 0.0);
+    for ((a, b), m) in on.dalpha.iter().zip(&off.dalpha).zip(&model) {
+        assert!((a - b - m).norm() <= 1e-12 * scale);
+    }
+    let total: Vec3 = model.iter().sum();
+    let sum_abs: f64 = model.iter().map(|m| m.norm()).sum();
+    assert!(total.norm() <= 1e-13 * sum_abs, "Σ dα/dt = {total:?}");
+    let enstrophy_rate: f64 = p
+        .alpha
+        .iter()
+        .zip(&p.volume)
+        .zip(&model)
+        .map(|((a, v), m)| 2.0 * a.dot(m) / v)
+        .sum();
+    let enstrophy: f64 = p.alpha.iter().zip(&p.volume).map(|(a, v)| a.norm_squared() / v).sum();
+    assert!(enstrophy_rate < 0.0, "{enstrophy_rate}");
+    // The relative rate is of the order of the eddy viscosity over the core size squared,
+    // ν_T/σ_eff² ≈ (C_s σ)²|S|/σ_eff² with |S| ≈ Γ/(2πσ_eff²) ≈ 4: about 0.01 per unit time
+    // (measured 0.013); the bounds catch a constant or a scaling off by orders of magnitude.
+    let relative = -enstrophy_rate / enstrophy;
+    assert!(relative > 1e-3 && relative < 1.0, "{relative}");
+}

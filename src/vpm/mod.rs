@@ -7,6 +7,7 @@
 //! * [`rhs`]: the right-hand side — velocity and stretching by one FMM evaluation, PSE diffusion by a
 //!   pair sum; each term only when the scene asks for it.
 //! * [`viscous`]: particle strength exchange (Degond & Mas-Gallic 1989).
+//! * [`subgrid`]: Cottet's (1996) artificial-viscosity subgrid model.
 //! * [`integrate`]: Euler, RK2, low-storage RK3 (Williamson 1980) and the time-step check.
 //! * [`remesh`]: M4′ redistribution onto a Cartesian lattice or a propeller sector (Monaghan 1985).
 //! * [`diagnostics`]: Σα, impulses, enstrophy, divergence, blow-up detection.
@@ -23,6 +24,7 @@ pub mod remesh;
 pub mod rhs;
 pub mod scenes;
 pub mod simulation;
+pub mod subgrid;
 pub mod viscous;
 
 pub use diagnostics::{BlowUpGuard, Diagnostics};

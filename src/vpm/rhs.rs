@@ -1,11 +1,12 @@
 //! The right-hand side of the particle equations (paper eqs. 8–9, DESIGN §5.3):
 //!
 //! * dx_p/dt = u(x_p) = U_∞ + u_particles(x_p) + u_external(x_p);
-//! * dα_p/dt = S(α_p, ∇u(x_p)) + (PSE) with the stretching S of [`Stretching`].
+//! * dα_p/dt = S(α_p, ∇u(x_p)) + (PSE) + (subgrid) with the stretching S of [`Stretching`].
 //!
 //! The particles' velocity (and gradient, only when stretching is on) comes from one FMM evaluation
 //! of the Gaussian kernel, with image copies when the scene has them; diffusion is a pair sum
-//! ([`crate::vpm::viscous`]), computed only when ν > 0.
+//! ([`crate::vpm::viscous`]), computed only when ν > 0, and so is Cottet's subgrid model
+//! ([`crate::vpm::subgrid`]), computed only when C_s > 0.
 
 use std::time::Instant;
 
@@ -13,6 +14,7 @@ use vortex_fmm::{Accuracy, Field, Fmm, Gaussian, Images, Mat3, Output, Par, Sour
 
 use crate::vpm::error::VpmError;
 use crate::vpm::particles::Particles;
+use crate::vpm::subgrid::cottet;
 use crate::vpm::viscous::pse;
 
 /// The vortex stretching term, with G_ij = ∂u_i/∂x_j.
@@ -50,8 +52,10 @@ pub struct Physics {
     pub stretching: Stretching,
     /// Kinematic viscosity ν (0: inviscid, no PSE).
     pub viscosity: f64,
-    /// Cutoff of the PSE kernel in units of σ.
+    /// Cutoff of the PSE and subgrid kernels in units of σ.
     pub pse_cutoff: f64,
+    /// Smagorinsky-equivalent constant C_s of Cottet's subgrid model (0: off).
+    pub subgrid_cs: f64,
 }
 
 impl Default for Physics {
@@ -61,6 +65,7 @@ impl Default for Physics {
             stretching: Stretching::Classic,
             viscosity: 0.0,
             pse_cutoff: 5.0,
+            subgrid_cs: 0.0,
         }
     }
 }
@@ -102,7 +107,7 @@ impl Rates {
 pub struct Timing {
     /// FMM evaluations (s).
     pub fmm_s: f64,
-    /// Pair sums (PSE) (s).
+    /// Pair sums (PSE and subgrid model) (s).
     pub pairs_s: f64,
     /// Everything else in the right-hand side (s).
     pub other_s: f64,
@@ -134,6 +139,13 @@ impl Rhs {
                 what: "viscosity nu",
                 value: physics.viscosity,
                 hint: "a kinematic viscosity ≥ 0 (m²/s); 0 switches diffusion off",
+            });
+        }
+        if !(physics.subgrid_cs.is_finite() && physics.subgrid_cs >= 0.0) {
+            return Err(VpmError::InvalidSetting {
+                what: "subgrid constant C_s",
+                value: physics.subgrid_cs,
+                hint: "a Smagorinsky constant ≥ 0, typically 0.1 to 0.2; 0 switches the model off",
             });
         }
         Ok(Self {
@@ -226,9 +238,24 @@ impl Rhs {
             for (d, v) in out.dalpha.iter_mut().zip(&diffusion) {
                 *d += v;
             }
-            t_pairs = t.elapsed().as_secs_f64();
-            self.timing.pairs_s += t_pairs;
+            t_pairs += t.elapsed().as_secs_f64();
         }
+        if self.physics.subgrid_cs > 0.0 {
+            let t = Instant::now();
+            let sgs = cottet(
+                p,
+                &out.dx,
+                self.physics.subgrid_cs,
+                self.physics.pse_cutoff,
+                &self.images,
+                self.par,
+            )?;
+            for (d, v) in out.dalpha.iter_mut().zip(&sgs) {
+                *d += v;
+            }
+            t_pairs += t.elapsed().as_secs_f64();
+        }
+        self.timing.pairs_s += t_pairs;
         self.timing.other_s += start.elapsed().as_secs_f64() - fmm_s - t_pairs;
         self.timing.evaluations += 1;
         Ok(())
