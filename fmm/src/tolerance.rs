@@ -39,6 +39,7 @@ use crate::kernel::{Kernel, Output};
 use crate::params::{FmmParams, MAX_ORDER, Par};
 use crate::sources::{Field, Sources};
 use crate::testing::SplitMix64;
+use crate::traversal::{order_for_log_ratio, pair_log_ratio};
 use crate::tree::{Octree, TreeLimits, task_roots};
 
 /// How accurate an evaluation must be.
@@ -125,14 +126,39 @@ struct Record {
     has_gradient: bool,
 }
 
+/// Bins of the M2L histogram over l = ln θ / ln ρ ∈ [0, 1] (the per-pair order of the traversal).
+const L_BINS: usize = 32;
+
 /// Dry-walk counts of one (θ, leaf) candidate.
 #[derive(Clone, Copy, Debug)]
 struct Counts {
     theta: f64,
     leaf: usize,
-    m2l: f64,
+    /// M2L translations by bin of l = ln θ / ln ρ (each translates at the order of its bin).
+    m2l: [f64; L_BINS],
     pairs: f64,
     cells: f64,
+}
+
+impl Counts {
+    /// (multiply-adds per channel, tensor operations) of this candidate's M2L at order p, each
+    /// bin at the order of its upper edge (the conservative side).
+    fn m2l_work(&self, order: usize) -> (f64, f64) {
+        self.m2l
+            .iter()
+            .enumerate()
+            .fold((0.0, 0.0), |(terms, tensor), (i, &n)| {
+                let q = order_for_log_ratio(order, (i + 1) as f64 / L_BINS as f64);
+                (
+                    terms + n * m2l_term_count(q) as f64,
+                    tensor + n * (n_coefficients(q) * (q + 1)) as f64,
+                )
+            })
+    }
+
+    fn n_m2l(&self) -> f64 {
+        self.m2l.iter().sum()
+    }
 }
 
 /// Measured unit costs (s) on this machine: the microbenchmark's, times the ratios of measured to
@@ -363,7 +389,7 @@ impl Tuner {
         let Some((u, _)) = self.costs else {
             return (0.0, 0.0);
         };
-        let (near, far) = raw_cost(&u, c.pairs, c.m2l, c.cells, order);
+        let (near, far) = raw_cost(&u, c.pairs, c.m2l_work(order), c.cells, order);
         (near * u.near_scale, far * u.far_scale)
     }
 
@@ -380,18 +406,30 @@ impl Tuner {
             return;
         };
         let _ = g;
-        let cells = self
+        let order = stats.params.order;
+        let n_m2l = stats.n_m2l as f64;
+        // The M2L work of the evaluation: its candidate's histogram scaled to its count (the full
+        // order for every translation when the setting is not a candidate).
+        let (cells, work) = self
             .counts
             .iter()
             .find(|c| same_candidate(c, &stats.params))
-            .map_or(0.0, |c| c.cells);
-        let (near, far) = raw_cost(
-            u,
-            stats.n_p2p_pairs as f64,
-            stats.n_m2l as f64,
-            cells,
-            stats.params.order,
-        );
+            .filter(|c| c.n_m2l() > 0.0)
+            .map_or(
+                (
+                    0.0,
+                    (
+                        n_m2l * m2l_term_count(order) as f64,
+                        n_m2l * (n_coefficients(order) * (order + 1)) as f64,
+                    ),
+                ),
+                |c| {
+                    let (terms, tensor) = c.m2l_work(order);
+                    let scale = n_m2l / c.n_m2l();
+                    (c.cells, (terms * scale, tensor * scale))
+                },
+            );
+        let (near, far) = raw_cost(u, stats.n_p2p_pairs as f64, work, cells, order);
         let blend = |old: f64, measured: f64, predicted: f64| {
             if predicted > 0.0 && measured > 0.0 {
                 (old * measured / predicted).sqrt().clamp(0.05, 20.0)
@@ -432,17 +470,18 @@ impl Tuner {
                     theta,
                     leaf,
                 };
-                let per_task: Vec<(f64, f64)> = match self.config.par {
-                    Par::Seq => roots.iter().map(|&r| walk.count(r, 0)).collect(),
-                    Par::Rayon => roots.par_iter().map(|&r| walk.count(r, 0)).collect(),
+                let per_task: Vec<WalkCounts> = match self.config.par {
+                    Par::Seq => roots.iter().map(|&r| walk.counted(r)).collect(),
+                    Par::Rayon => roots.par_iter().map(|&r| walk.counted(r)).collect(),
                 };
-                let (m2l, pairs) = per_task.iter().fold((0.0, 0.0), |a, c| (a.0 + c.0, a.1 + c.1));
+                // Summed in task order: the same for every thread count.
+                let total = per_task.iter().fold(WalkCounts::ZERO, |a, c| a.add(c));
                 let cells = (effective_cells(&src, leaf) + effective_cells(&tgt, leaf)) as f64;
                 counts.push(Counts {
                     theta,
                     leaf,
-                    m2l,
-                    pairs,
+                    m2l: total.m2l,
+                    pairs: total.pairs,
                     cells,
                 });
             }
@@ -454,19 +493,14 @@ impl Tuner {
     }
 }
 
-/// Unscaled (near, far) thread time of `pairs` P2P pairs and `m2l` translations at `order`.
-fn raw_cost(u: &UnitCosts, pairs: f64, m2l: f64, cells: f64, order: usize) -> (f64, f64) {
-    let ncoef = n_coefficients(order) as f64;
-    let m2l_terms = m2l_term_count(order) as f64;
-    // M2L sums over all (a, b) with |a| + |b| ≤ p; the L2L shifts of the downward pass (inside the
-    // measured far time) have about a sixth of those terms per cell; the tensor recurrence is
-    // about (p + 1) operations per coefficient.
-    let shifts = cells * m2l_terms / 6.0;
-    let tensor = ncoef * (order as f64 + 1.0);
-    (
-        pairs * u.pair,
-        (m2l * m2l_terms + shifts) * u.m2l_term + m2l * tensor * u.tensor_term,
-    )
+/// Unscaled (near, far) thread time of `pairs` P2P pairs and M2L translations of total work
+/// `m2l` = (multiply-adds per channel, tensor operations) at `order`.
+fn raw_cost(u: &UnitCosts, pairs: f64, m2l: (f64, f64), cells: f64, order: usize) -> (f64, f64) {
+    // M2L sums over all (a, b) with |a| + |b| ≤ q for its pair order q; the L2L shifts of the
+    // downward pass (inside the measured far time) have about a sixth of the full order's terms
+    // per cell; the tensor recurrence is about (q + 1) operations per coefficient.
+    let shifts = cells * m2l_term_count(order) as f64 / 6.0;
+    (pairs * u.pair, (m2l.0 + shifts) * u.m2l_term + m2l.1 * u.tensor_term)
 }
 
 /// The model's abscissa x = max(p − 2, 1/2) ln θ (see the module doc).
@@ -505,28 +539,54 @@ struct DryWalk<'a> {
     leaf: usize,
 }
 
+/// What a dry walk counts: M2L translations by bin of ln θ / ln ρ, and P2P pairs.
+#[derive(Clone, Copy, Debug)]
+struct WalkCounts {
+    m2l: [f64; L_BINS],
+    pairs: f64,
+}
+
+impl WalkCounts {
+    const ZERO: Self = Self {
+        m2l: [0.0; L_BINS],
+        pairs: 0.0,
+    };
+
+    fn add(mut self, other: &Self) -> Self {
+        self.m2l.iter_mut().zip(&other.m2l).for_each(|(a, b)| *a += b);
+        self.pairs += other.pairs;
+        self
+    }
+}
+
 impl DryWalk<'_> {
-    fn count(&self, a: u32, b: u32) -> (f64, f64) {
+    fn count(&self, a: u32, b: u32, out: &mut WalkCounts) {
         let (ca, cb) = (&self.tgt.cells[a as usize], &self.src.cells[b as usize]);
         let d2: f64 = (0..3).map(|k| (ca.center[k] - cb.center[k]).powi(2)).sum();
         let reach = ca.radius + cb.radius;
         let leaf_a = ca.is_leaf() || ca.len() <= self.leaf;
         let leaf_b = cb.is_leaf() || cb.len() <= self.leaf;
         if reach * reach < self.theta * self.theta * d2 {
-            (1.0, 0.0)
+            let l = pair_log_ratio(self.theta, reach / d2.sqrt());
+            let bin = ((l * L_BINS as f64) as usize).min(L_BINS - 1);
+            out.m2l[bin] += 1.0;
         } else if leaf_a && leaf_b {
-            (0.0, (ca.len() * cb.len()) as f64)
+            out.pairs += (ca.len() * cb.len()) as f64;
         } else if leaf_b || (!leaf_a && ca.radius >= cb.radius) {
-            ca.child_ids()
-                .iter()
-                .map(|&c| self.count(c, b))
-                .fold((0.0, 0.0), |x, y| (x.0 + y.0, x.1 + y.1))
+            for &c in ca.child_ids() {
+                self.count(c, b, out);
+            }
         } else {
-            cb.child_ids()
-                .iter()
-                .map(|&c| self.count(a, c))
-                .fold((0.0, 0.0), |x, y| (x.0 + y.0, x.1 + y.1))
+            for &c in cb.child_ids() {
+                self.count(a, c, out);
+            }
         }
+    }
+
+    fn counted(&self, root: u32) -> WalkCounts {
+        let mut out = WalkCounts::ZERO;
+        self.count(root, 0, &mut out);
+        out
     }
 }
 

@@ -11,12 +11,24 @@
 //! than [`Kernel::singular_beyond`] (there the kernels agree to round-off and the singular series
 //! converges faster), and the kernel's own tensor otherwise.
 //!
+//! **Order per pair.** A singular-kernel M2L truncated at |k| + |m| ≤ q errs by about ρ^(q+1−s)
+//! relative, ρ = (r_A + r_B)/d < θ, with s ≤ 2 orders lost to the gradient and to dipole sources.
+//! The MAC's worst pairs (ρ → θ) set the accuracy of the whole evaluation at order p, so a pair
+//! with smaller ρ reaches the same error bound θ^(p+1−s) at the lower order
+//! q = ⌈s + (p − s) ln θ / ln ρ⌉ ([`pair_order`], s = 2, at least min(p, 3), θ capped at 0.75
+//! so that the order still buys accuracy as θ → 1). The M2L costs
+//! ~q⁶/720 multiply-adds per channel, so the pairs well inside the MAC, a large share of all,
+//! become cheap. The rule is applied to the mollified kernel's own tensor too: its series converges
+//! at least as fast away from σ, and measured against the direct sum (Gaussian, σ = h, N = 10⁵,
+//! u + ∇u) the errors grew by 1.1–1.4× (p = 14, θ = 0.6: 5.4e-5 → 6.0e-5 for ∇u; p = 8, θ = 0.7:
+//! 1.5e-3 → 2.1e-3) for a 2.0–2.4× faster far field.
+//!
 //! A task owns one target subtree: its locals and its targets' accumulators. Tasks never write
 //! outside what they own, so no locks are needed and results do not depend on the thread count.
 
 use crate::direct::{PairMode, PointField, SourceSoa, p2p};
-use crate::expansion::derivatives::{TensorScratch, scaled_derivative_tensor_into};
-use crate::expansion::operators::m2l;
+use crate::expansion::derivatives::{TensorScratch, scaled_derivative_tensor_to_order_into};
+use crate::expansion::operators::m2l_to_order;
 use crate::expansion::{Coef, MultiIndexTable};
 use crate::kernel::{Kernel, Singular};
 use crate::tree::Octree;
@@ -76,8 +88,8 @@ impl<K: Kernel> Scene<'_, K> {
         let dist2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
         let reach = ca.radius + cb.radius;
         if reach * reach < self.theta * self.theta * dist2 {
-            let closest = dist2.sqrt() - reach;
-            self.m2l_cell(a, b, d, closest, out);
+            let dist = dist2.sqrt();
+            self.m2l_cell(a, b, d, dist - reach, reach / dist, out);
         } else if ca.is_leaf() && cb.is_leaf() {
             out.near.push((a, b));
         } else if cb.is_leaf() || (!ca.is_leaf() && ca.radius >= cb.radius) {
@@ -91,24 +103,36 @@ impl<K: Kernel> Scene<'_, K> {
         }
     }
 
-    fn m2l_cell(&self, a: u32, b: u32, d: [f64; 3], closest: f64, out: &mut TaskOutput<'_>) {
+    fn m2l_cell(&self, a: u32, b: u32, d: [f64; 3], closest: f64, rho: f64, out: &mut TaskOutput<'_>) {
         let n = self.table.len();
-        if self.kernel.singular_beyond().is_some_and(|far| closest >= far) {
-            scaled_derivative_tensor_into(&Singular, self.table, d, self.length, &mut out.scratch, &mut out.tensor);
+        let la = (a - out.root) as usize;
+        let lb = b as usize;
+        let singular = self.kernel.singular_beyond().is_some_and(|far| closest >= far);
+        let order = pair_order(self.table.order(), self.theta, rho);
+        if singular {
+            scaled_derivative_tensor_to_order_into(
+                &Singular,
+                self.table,
+                order,
+                d,
+                self.length,
+                &mut out.scratch,
+                &mut out.tensor,
+            );
         } else {
-            scaled_derivative_tensor_into(
+            scaled_derivative_tensor_to_order_into(
                 self.kernel,
                 self.table,
+                order,
                 d,
                 self.length,
                 &mut out.scratch,
                 &mut out.tensor,
             );
         }
-        let la = (a - out.root) as usize;
-        let lb = b as usize;
-        m2l(
+        m2l_to_order(
             self.table,
+            order,
             &out.tensor,
             &self.multipoles[lb * n..(lb + 1) * n],
             &mut out.locals[la * n..(la + 1) * n],
@@ -150,6 +174,35 @@ impl<K: Kernel> Scene<'_, K> {
     }
 }
 
+/// The truncation order of an M2L at separation ratio ρ = (r_A + r_B)/d under the MAC θ at order
+/// p: q = ⌈s + (p − s) ln θ' / ln ρ⌉ with s = 2, clamped to [min(p, 3), p] (module docs), and
+/// θ' = min(θ, 0.75): near θ = 1 the worst-pair bound θ^(p−1) promises nothing, and the order of
+/// the many better-separated pairs is what makes the error fall with p. Equal to p for ρ ≥ θ'.
+pub(crate) fn pair_order(p: usize, theta: f64, rho: f64) -> usize {
+    order_for_log_ratio(p, pair_log_ratio(theta, rho))
+}
+
+/// l = ln θ' / ln ρ ∈ [0, 1] of [`pair_order`] (1: the full order; 0: a zero-radius pair).
+pub(crate) fn pair_log_ratio(theta: f64, rho: f64) -> f64 {
+    const THETA_CAP: f64 = 0.75;
+    let theta = theta.min(THETA_CAP);
+    if !(theta > 0.0) || !(rho < theta) {
+        1.0
+    } else if rho > 0.0 {
+        theta.ln() / rho.ln()
+    } else {
+        0.0
+    }
+}
+
+/// [`pair_order`] from l = ln θ / ln ρ ∈ [0, 1].
+pub(crate) fn order_for_log_ratio(p: usize, l: f64) -> usize {
+    const SHIFT: f64 = 2.0;
+    let floor = p.min(3);
+    let q = (SHIFT + (p as f64 - SHIFT) * l.clamp(0.0, 1.0)).ceil();
+    (q as usize).clamp(floor, p)
+}
+
 /// Sorts index ranges and merges those that touch, so the pair loop runs over fewer, longer runs
 /// (fewer partially filled lane chunks). The result depends only on the input set.
 fn merge_adjacent(ranges: &mut Vec<std::ops::Range<usize>>) {
@@ -162,4 +215,31 @@ fn merge_adjacent(ranges: &mut Vec<std::ops::Range<usize>>) {
         }
     }
     *ranges = merged;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pair_order_spends_only_the_geometric_margin() {
+        for p in 0..=16 {
+            // The MAC's worst pairs and every pair under θ ≥ 0.75 keep the full order.
+            assert_eq!(pair_order(p, 0.5, 0.5), p);
+            assert_eq!(pair_order(p, 0.9, 0.8), p);
+            // Never above p, never below min(p, 3) (charges' gradient and dipoles need 3).
+            for rho in [0.0, 1e-3, 0.1, 0.3, 0.49] {
+                let q = pair_order(p, 0.5, rho);
+                assert!(q <= p && q >= p.min(3), "p={p} ρ={rho}: q={q}");
+                // The pair's bound ρ^(q−1) is at most the worst pair's θ^(p−1).
+                if q < p && rho > 0.0 {
+                    assert!(rho.powi(q as i32 - 1) <= 0.5f64.powi(p as i32 - 1) * (1.0 + 1e-12));
+                }
+            }
+        }
+        // Monotone in ρ.
+        let orders: Vec<usize> = (1..50).map(|i| pair_order(12, 0.6, 0.6 * i as f64 / 50.0)).collect();
+        assert!(orders.windows(2).all(|w| w[0] <= w[1]), "{orders:?}");
+        assert_eq!(pair_order(8, 0.7, 0.35), 5);
+    }
 }

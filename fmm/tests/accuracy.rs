@@ -217,7 +217,9 @@ fn separate_targets_converge() {
 #[test]
 fn far_targets_converge_geometrically() {
     // Sources in the unit cube, targets in a unit cube centred 5√3 away: only far-field work, at a
-    // separation ratio (r_A + r_B)/d = √3/(5√3 + …) ≈ 0.2, so the error falls like 0.2^p.
+    // separation ratio ρ = (r_A + r_B)/d = √3/(5√3 + …) ≈ 0.2. The traversal translates such a
+    // pair at the order q = ⌈2 + (p − 2) ln θ / ln ρ⌉ (at least min(p, 3)) that meets the MAC's
+    // worst-pair bound (traversal.rs), so the error falls like 0.2^q: geometrically in p.
     let c = cloud(Distribution::Uniform, N_EXTRA, 13);
     let mut rng = rng(14);
     let targets: Vec<_> = points_in_box(&mut rng, 500, 5.0, 6.0);
@@ -237,9 +239,10 @@ fn far_targets_converge_geometrically() {
         assert_eq!(stats.n_p2p_pairs, 0, "far targets need no near field");
         let (eu, eg) = errors(&field, &exact);
         eprintln!("far targets p={p} err_u={eu:.2e} err_gradu={eg:.2e}");
-        // operators.rs measures C ≤ 1.5 for the velocity at total degree p; one order less for ∇u.
-        assert!(eu <= 2.0 * ratio.powi(p as i32), "p={p}: err_u {eu:e}");
-        assert!(eg <= 2.0 * ratio.powi(p as i32 - 1), "p={p}: err_gradu {eg:e}");
+        let q = ((2.0 + (p as f64 - 2.0) * SWEEP_THETA.ln() / ratio.ln()).ceil() as usize).clamp(p.min(3), p);
+        // operators.rs measures C ≤ 1.5 for the velocity at total degree q; one order less for ∇u.
+        assert!(eu <= 2.0 * ratio.powi(q as i32), "p={p} (q={q}): err_u {eu:e}");
+        assert!(eg <= 2.0 * ratio.powi(q as i32 - 1), "p={p} (q={q}): err_gradu {eg:e}");
     }
 }
 

@@ -605,8 +605,11 @@ fn leaf_size_one_equals_direct() {
         );
         let (eu, eg) = errors(&field, &exact);
         eprintln!("leaf 1 {name}: err_u={eu:.2e} err_gradu={eg:.2e} depth={}", stats.depth);
+        // C = 3: the per-pair order (traversal.rs) spends the margin of the better-separated pairs,
+        // so they all contribute near the worst pair's bound; measured C = 2.2 for ∇u (1.7 with
+        // every pair at order p).
         assert!(
-            eu <= 2.0 * theta.powi(p) && eg <= 2.0 * theta.powi(p - 1),
+            eu <= 3.0 * theta.powi(p) && eg <= 3.0 * theta.powi(p - 1),
             "{name}: {eu:e} {eg:e}"
         );
     }

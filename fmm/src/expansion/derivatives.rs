@@ -47,7 +47,22 @@ pub fn scaled_derivative_tensor_into<K: Kernel>(
     scratch: &mut TensorScratch,
     out: &mut [f64],
 ) {
-    let p = table.order();
+    scaled_derivative_tensor_to_order_into(kernel, table, table.order(), r, length, scratch, out);
+}
+
+/// As [`scaled_derivative_tensor_into`], for the degrees |k| ≤ `order` ≤ p only (the first
+/// n_coefficients(`order`) entries of `out`; the rest are left as they are).
+pub fn scaled_derivative_tensor_to_order_into<K: Kernel>(
+    kernel: &K,
+    table: &MultiIndexTable,
+    order: usize,
+    r: [f64; 3],
+    length: f64,
+    scratch: &mut TensorScratch,
+    out: &mut [f64],
+) {
+    debug_assert!(order <= table.order());
+    let p = order.min(table.order());
     let n = n_coefficients(p);
     let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
     let dist = r2.sqrt();

@@ -67,8 +67,22 @@ pub fn m2m(table: &MultiIndexTable, shift: [f64; 3], child: &[Coef], mono: &mut 
 /// L̃\[a\] += Σ_{|b| ≤ p − |a|} T\[a + b\] · M̃\[b\].
 #[inline]
 pub fn m2l(table: &MultiIndexTable, t: &[f64], m: &[Coef], l: &mut [Coef]) {
-    for (a, la) in l[..table.len()].iter_mut().enumerate() {
-        let acc = dot_gather(t, table.sums(a), m);
+    m2l_to_order(table, table.order(), t, m, l);
+}
+
+/// M2L truncated at |a| + |b| ≤ `order` ≤ p: the terms of the full operator with the local's
+/// degree |a| and the multipole's degree |b| summing to at most `order` (the local's coefficients
+/// above `order` receive nothing). `t` needs the degrees ≤ `order` only.
+///
+/// For a singular-kernel translation between cells of radii r_A, r_B at distance d the dropped
+/// terms are of relative size ρ^(order+1), ρ = (r_A + r_B)/d, so a pair well inside the MAC
+/// reaches the accuracy of the MAC's worst pair at a lower order (see the traversal).
+#[inline]
+pub fn m2l_to_order(table: &MultiIndexTable, order: usize, t: &[f64], m: &[Coef], l: &mut [Coef]) {
+    let order = order.min(table.order());
+    for (a, la) in l[..n_coefficients(order)].iter_mut().enumerate() {
+        let keep = n_coefficients(order - table.degree(a));
+        let acc = dot_gather(t, &table.sums(a)[..keep], m);
         for c in 0..N_CHANNELS {
             la[c] += acc[c];
         }
