@@ -1,0 +1,33 @@
+//! The boundary element method (paper §3.1, DESIGN §5.2): constant-strength source and doublet
+//! panels with the internal Dirichlet (Morino) condition.
+//!
+//! * [`influence`]: exact potentials and velocities of flat source and doublet panels, point
+//!   singularities in the far field.
+//! * [`solve`]: the internal Dirichlet system for a non-lifting body in a free stream, its dense LU
+//!   (faer), and the surface velocity and pressure from the surface gradient of μ.
+//!
+//! Lifting bodies (wake panels and the Kutta condition), the propeller and the loads follow.
+
+pub mod influence;
+pub mod solve;
+
+use thiserror::Error;
+
+/// What can go wrong in a panel-method solution.
+#[derive(Debug, Error)]
+pub enum BemError {
+    /// The mesh has no panels.
+    #[error("the panel mesh is empty: a body needs at least one panel of non-zero area")]
+    EmptyMesh,
+    /// A non-finite input.
+    #[error("{what} is not finite ({value}); check the geometry and the inflow")]
+    NonFinite {
+        /// The quantity.
+        what: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The solution came out non-finite (a singular system: overlapping or inverted panels).
+    #[error("the panel system has no finite solution: check for overlapping, duplicated or inward-facing panels")]
+    Singular,
+}

@@ -1,0 +1,4 @@
+//! Body geometry for the panel method (DESIGN §5.1): the structured panel [`mesh`] every body
+//! uses, and the validation bodies (a sphere; the wing and the propeller follow).
+
+pub mod mesh;
