@@ -9,6 +9,11 @@
 //! (faer, partial-pivoting LU). On the surface the velocity is the tangential free stream plus the
 //! surface gradient of μ, which is fitted by least squares over each panel's grid neighbours in its
 //! tangent plane; Cp = 1 − |V|²/|V_∞|².
+//!
+//! A lifting body sheds a steady [`Wake`] of doublet panels from its trailing edge, one per
+//! spanwise strip, with Morino's linear Kutta condition μ_wake = μ_upper − μ_lower (Morino & Kuo
+//! 1974): the wake panel's influence is added to the upper trailing-edge panel's column and
+//! subtracted from the lower one's, so the unknowns stay the body's μ.
 
 use faer::Mat;
 use faer::linalg::solvers::Solve;
@@ -16,7 +21,43 @@ use rayon::prelude::{IntoParallelIterator, ParallelIterator};
 
 use crate::bem::BemError;
 use crate::bem::influence::{DEFAULT_FAR, Side, influence};
-use crate::geometry::mesh::{Mesh, Vec3};
+use crate::geometry::mesh::{Mesh, Panel, Vec3};
+
+/// A steady trailing wake: one doublet panel per spanwise strip, with the body panels whose
+/// doublet jump it carries (μ_wake = μ_upper − μ_lower).
+#[derive(Clone, Debug)]
+pub struct Wake {
+    /// Wake panels (normals on the upper surface's side).
+    pub panels: Vec<Panel>,
+    /// Upper trailing-edge panel of each strip.
+    pub upper: Vec<usize>,
+    /// Lower trailing-edge panel of each strip.
+    pub lower: Vec<usize>,
+}
+
+impl Wake {
+    /// A flat wake from the trailing-edge points `te` (strip j between te\[j\] and te\[j + 1\]) to
+    /// `length` along `direction`, strip j carrying μ(`upper`\[j\]) − μ(`lower`\[j\]).
+    pub fn trailing(mesh: &Mesh, te: &[Vec3], upper: &[usize], lower: &[usize], direction: Vec3, length: f64) -> Self {
+        let d = direction.normalize() * length;
+        let mut panels = Vec::with_capacity(upper.len());
+        for j in 0..upper.len() {
+            let mut p = Panel::new([te[j], te[j + 1], te[j + 1] + d, te[j] + d])
+                .expect("a wake strip of non-zero width and length");
+            let up = mesh.panels[upper[j]].normal - mesh.panels[lower[j]].normal;
+            if p.normal.dot(&up) < 0.0 {
+                p.vertices.reverse();
+                p.normal = -p.normal;
+            }
+            panels.push(p);
+        }
+        Self {
+            panels,
+            upper: upper.to_vec(),
+            lower: lower.to_vec(),
+        }
+    }
+}
 
 /// A solved non-lifting flow.
 #[derive(Clone, Debug)]
@@ -29,6 +70,19 @@ pub struct Solution {
     pub velocity: Vec<Vec3>,
     /// Pressure coefficient 1 − |V|²/|V_∞|².
     pub cp: Vec<f64>,
+    /// Doublet strength of each wake strip (its circulation Γ); empty without a wake.
+    pub wake_mu: Vec<f64>,
+}
+
+impl Solution {
+    /// The pressure force divided by the dynamic pressure ½ρ|V_∞|²: −Σ Cp A n over the panels.
+    pub fn force_coefficient_area(&self, mesh: &Mesh) -> Vec3 {
+        mesh.panels
+            .iter()
+            .zip(&self.cp)
+            .map(|(p, cp)| -p.normal * (cp * p.area))
+            .sum()
+    }
 }
 
 /// The influence matrices (row i: collocation point of panel i, column j: panel j).
@@ -71,6 +125,15 @@ pub fn assemble(mesh: &Mesh, far: f64) -> Matrices {
 /// [`BemError::EmptyMesh`], [`BemError::NonFinite`] for a non-finite stream or vertex,
 /// [`BemError::Singular`] when the system has no finite solution.
 pub fn solve_nonlifting(mesh: &Mesh, freestream: Vec3) -> Result<Solution, BemError> {
+    solve(mesh, None, freestream)
+}
+
+/// Solves the flow about `mesh` with an optional steady `wake` (Morino's Kutta condition) in the
+/// uniform stream `freestream`.
+///
+/// # Errors
+/// As [`solve_nonlifting`].
+pub fn solve(mesh: &Mesh, wake: Option<&Wake>, freestream: Vec3) -> Result<Solution, BemError> {
     if mesh.is_empty() {
         return Err(BemError::EmptyMesh);
     }
@@ -91,7 +154,25 @@ pub fn solve_nonlifting(mesh: &Mesh, freestream: Vec3) -> Result<Solution, BemEr
         });
     }
     let n = mesh.len();
-    let m = assemble(mesh, DEFAULT_FAR);
+    let mut m = assemble(mesh, DEFAULT_FAR);
+    if let Some(w) = wake {
+        let columns: Vec<Vec<f64>> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let x = mesh.panels[i].centroid;
+                w.panels
+                    .iter()
+                    .map(|p| influence(p, x, Side::Outer, DEFAULT_FAR).doublet_phi)
+                    .collect()
+            })
+            .collect();
+        for (i, row) in columns.iter().enumerate() {
+            for (s, phi) in row.iter().enumerate() {
+                m.doublet[(i, w.upper[s])] += phi;
+                m.doublet[(i, w.lower[s])] -= phi;
+            }
+        }
+    }
     let sigma: Vec<f64> = mesh.panels.iter().map(|p| -freestream.dot(&p.normal)).collect();
     let sigma_col = Mat::from_fn(n, 1, |i, _| sigma[i]);
     let mut rhs = -(&m.source * &sigma_col);
@@ -118,11 +199,15 @@ pub fn solve_nonlifting(mesh: &Mesh, freestream: Vec3) -> Result<Solution, BemEr
             }
         })
         .collect();
+    let wake_mu = wake.map_or_else(Vec::new, |w| {
+        w.upper.iter().zip(&w.lower).map(|(&u, &l)| mu[u] - mu[l]).collect()
+    });
     Ok(Solution {
         mu,
         sigma,
         velocity,
         cp,
+        wake_mu,
     })
 }
 
@@ -187,6 +272,70 @@ mod tests {
         eprintln!("sphere max |ΔCp|: {coarse:.3e} (320), {medium:.3e} (768), {fine:.3e} (2000)");
         assert!(medium < coarse && fine < medium);
         assert!(fine <= 0.01, "{fine}");
+    }
+
+    /// CL of the elliptic wing (AR 6, NACA 0012) at angle `alpha_deg`: from the pressure and
+    /// by Kutta–Joukowski on the wake, CL = 2 ∫Γ dy / (U S).
+    pub(crate) fn elliptic_wing_cl(alpha_deg: f64, n_half: usize, n_span: usize) -> (f64, f64) {
+        use crate::geometry::wing::Wing;
+        let wing = Wing::elliptic(6.0, 0.12);
+        let mesh = wing.mesh(n_half, n_span);
+        let a = alpha_deg.to_radians();
+        let stream = Vec3::new(a.cos(), 0.0, a.sin());
+        let wake = wing.wake(&mesh, n_half, n_span, stream, 50.0 * wing.span);
+        let sol = solve(&mesh, Some(&wake), stream).unwrap();
+        let lift_dir = Vec3::new(-a.sin(), 0.0, a.cos());
+        let span_width = |p: &Panel| {
+            let (lo, hi) = p
+                .vertices
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v.y), hi.max(v.y)));
+            hi - lo
+        };
+        let kj: f64 = wake
+            .panels
+            .iter()
+            .zip(&sol.wake_mu)
+            .map(|(p, g)| g * span_width(p))
+            .sum::<f64>();
+        (
+            sol.force_coefficient_area(&mesh).dot(&lift_dir) / wing.area(),
+            2.0 * kj / wing.area(),
+        )
+    }
+
+    #[test]
+    fn elliptic_wing_converges_with_the_mesh() {
+        let coarse = elliptic_wing_cl(5.0, 10, 16).0;
+        let medium = elliptic_wing_cl(5.0, 16, 24).0;
+        let fine = elliptic_wing_cl(5.0, 24, 36).0;
+        eprintln!("elliptic wing CL: {coarse:.4} (320), {medium:.4} (768), {fine:.4} (1728)");
+        // The changes shrink with refinement (a converging sequence).
+        assert!(
+            (fine - medium).abs() < (medium - coarse).abs(),
+            "{coarse} {medium} {fine}"
+        );
+    }
+
+    #[test]
+    fn elliptic_wing_lift_against_lifting_line_theory() {
+        // Lifting-line theory with Helmbold's correction for the aspect ratio (DESIGN §7 gives the
+        // thin-wing Prandtl value 0.411): a = a₀/(√(1 + k²) + k), k = a₀/(π AR), with the section's
+        // potential-flow slope a₀ = 2π(1 + 0.77 t/c) for NACA 0012 (Abbott & von Doenhoff): at 5°,
+        // CL = 0.419. Lifting-line theory itself is an approximation at AR 6 (Prandtl's 0.439 and
+        // Helmbold's differ by 5 %), so the panel method is asked to fall within 5 % of Helmbold.
+        let a0 = std::f64::consts::TAU * (1.0 + 0.77 * 0.12);
+        let k = a0 / (std::f64::consts::PI * 6.0);
+        let helmbold = a0 / ((1.0 + k * k).sqrt() + k) * 5f64.to_radians();
+        let (cl, kj) = elliptic_wing_cl(5.0, 16, 24);
+        eprintln!("elliptic AR 6, 5°: CL pressure {cl:.4}, Kutta–Joukowski {kj:.4}, Helmbold {helmbold:.4}");
+        assert!((cl / helmbold - 1.0).abs() < 0.05, "{cl} vs {helmbold}");
+        assert!((kj / helmbold - 1.0).abs() < 0.05, "{kj} vs {helmbold}");
+        // Linear in small angles and zero at zero angle for the symmetric section.
+        let (cl2, _) = elliptic_wing_cl(2.5, 16, 24);
+        let (cl0, _) = elliptic_wing_cl(0.0, 16, 24);
+        assert!(cl0.abs() < 1e-10, "{cl0}");
+        assert!((cl2 / cl - 0.5).abs() < 0.01, "{cl2} vs {cl}");
     }
 
     #[test]

@@ -2,3 +2,4 @@
 //! uses, and the validation bodies (a sphere; the wing and the propeller follow).
 
 pub mod mesh;
+pub mod wing;
