@@ -27,6 +27,9 @@ pub enum BemError {
         /// Its value.
         value: f64,
     },
+    /// The free stream is not invariant under the image transforms.
+    #[error("the inflow is not symmetric under the images: a rotational arrangement needs a stream along its axis")]
+    AsymmetricInflow,
     /// The solution came out non-finite (a singular system: overlapping or inverted panels).
     #[error("the panel system has no finite solution: check for overlapping, duplicated or inward-facing panels")]
     Singular,

@@ -19,6 +19,8 @@ use faer::Mat;
 use faer::linalg::solvers::Solve;
 use rayon::prelude::{IntoParallelIterator, ParallelIterator};
 
+use vortex_fmm::{Images, Transform};
+
 use crate::bem::BemError;
 use crate::bem::influence::{DEFAULT_FAR, Side, influence};
 use crate::geometry::mesh::{Mesh, Panel, Vec3};
@@ -95,9 +97,15 @@ pub struct Matrices {
 }
 
 /// Assembles Φ^D and Φ^S for `mesh` (in parallel over rows), far-field point approximations beyond
-/// `far` panel diameters.
-pub fn assemble(mesh: &Mesh, far: f64) -> Matrices {
+/// `far` panel diameters. With `images` (identity first), column j sums panel j and its copies:
+/// the unknowns of one body (one blade) with the influences of all of them, valid when the flow is
+/// symmetric under the images (the copies carry the same μ and σ).
+pub fn assemble(mesh: &Mesh, images: &Images, far: f64) -> Matrices {
     let n = mesh.len();
+    let copies: Vec<Vec<Panel>> = images.transforms()[1..]
+        .iter()
+        .map(|t| mesh.panels.iter().map(|p| transformed(p, t)).collect())
+        .collect();
     let rows: Vec<Vec<(f64, f64)>> = (0..n)
         .into_par_iter()
         .map(|i| {
@@ -108,7 +116,13 @@ pub fn assemble(mesh: &Mesh, far: f64) -> Matrices {
                 .map(|(j, panel)| {
                     let side = if i == j { Side::Inner } else { Side::Outer };
                     let f = influence(panel, x, side, far);
-                    (f.doublet_phi, f.source_phi)
+                    let (mut d, mut s) = (f.doublet_phi, f.source_phi);
+                    for copy in &copies {
+                        let g = influence(&copy[j], x, Side::Outer, far);
+                        d += g.doublet_phi;
+                        s += g.source_phi;
+                    }
+                    (d, s)
                 })
                 .collect()
         })
@@ -134,6 +148,38 @@ pub fn solve_nonlifting(mesh: &Mesh, freestream: Vec3) -> Result<Solution, BemEr
 /// # Errors
 /// As [`solve_nonlifting`].
 pub fn solve(mesh: &Mesh, wake: Option<&Wake>, freestream: Vec3) -> Result<Solution, BemError> {
+    solve_with_images(mesh, wake, &Images::none(), freestream)
+}
+
+/// The image of `panel` under the isometry `t` (vertex order reversed for a reflection, so that
+/// the copy's normal is the image of the normal and still points into the fluid).
+pub fn transformed(panel: &Panel, t: &Transform) -> Panel {
+    let mut vertices = panel.vertices.map(|v| t.point(v));
+    if t.det() < 0.0 {
+        vertices.reverse();
+    }
+    Panel {
+        vertices,
+        centroid: t.point(panel.centroid),
+        normal: t.vector(panel.normal),
+        area: panel.area,
+        diameter: panel.diameter,
+    }
+}
+
+/// [`solve`] for a body that is one of several symmetric copies (`images`, identity first: Z
+/// blades as one blade + Z − 1 rotations, a half wing and its mirror): the unknowns of the body
+/// with the influences of all copies and their wakes summed.
+///
+/// # Errors
+/// As [`solve_nonlifting`], and [`BemError::AsymmetricInflow`] when the free stream is not
+/// invariant under the images (the copies would not carry the same strengths).
+pub fn solve_with_images(
+    mesh: &Mesh,
+    wake: Option<&Wake>,
+    images: &Images,
+    freestream: Vec3,
+) -> Result<Solution, BemError> {
     if mesh.is_empty() {
         return Err(BemError::EmptyMesh);
     }
@@ -153,17 +199,29 @@ pub fn solve(mesh: &Mesh, wake: Option<&Wake>, freestream: Vec3) -> Result<Solut
             value: *bad,
         });
     }
+    for t in images.transforms() {
+        if (t.vector(freestream) - freestream).norm() > 1e-12 * freestream.norm() {
+            return Err(BemError::AsymmetricInflow);
+        }
+    }
     let n = mesh.len();
-    let mut m = assemble(mesh, DEFAULT_FAR);
+    let mut m = assemble(mesh, images, DEFAULT_FAR);
     if let Some(w) = wake {
+        let wake_copies: Vec<Panel> = images
+            .transforms()
+            .iter()
+            .flat_map(|t| w.panels.iter().map(move |p| transformed(p, t)))
+            .collect();
+        let n_strips = w.panels.len();
         let columns: Vec<Vec<f64>> = (0..n)
             .into_par_iter()
             .map(|i| {
                 let x = mesh.panels[i].centroid;
-                w.panels
-                    .iter()
-                    .map(|p| influence(p, x, Side::Outer, DEFAULT_FAR).doublet_phi)
-                    .collect()
+                let mut row = vec![0.0; n_strips];
+                for (c, p) in wake_copies.iter().enumerate() {
+                    row[c % n_strips] += influence(p, x, Side::Outer, DEFAULT_FAR).doublet_phi;
+                }
+                row
             })
             .collect();
         for (i, row) in columns.iter().enumerate() {
@@ -336,6 +394,78 @@ mod tests {
         let (cl0, _) = elliptic_wing_cl(0.0, 16, 24);
         assert!(cl0.abs() < 1e-10, "{cl0}");
         assert!((cl2 / cl - 0.5).abs() < 0.01, "{cl2} vs {cl}");
+    }
+
+    /// A pitched elliptic wing with its span along y, moved out to start at y = 0.5, and its wake.
+    fn blade() -> (Mesh, Wake) {
+        use crate::geometry::wing::Wing;
+        let wing = Wing::elliptic(6.0, 0.12);
+        let (n_half, n_span) = (8, 10);
+        let mesh = wing.mesh(n_half, n_span);
+        let wake = wing.wake(&mesh, n_half, n_span, Vec3::x(), 20.0 * wing.span);
+        let pitch = Transform::rotation_about(Vec3::y(), Vec3::new(0.25, 0.0, 0.0), -6f64.to_radians());
+        let out = Transform::translation(Vec3::new(0.0, 0.5 + 0.5 * wing.span, 0.0)).after(&pitch);
+        let moved = mesh.transformed(&out);
+        let moved_wake = Wake {
+            panels: wake.panels.iter().map(|p| transformed(p, &out)).collect(),
+            ..wake
+        };
+        (moved, moved_wake)
+    }
+
+    #[test]
+    fn rotational_images_equal_the_explicit_arrangement() {
+        // Three pitched wings around the x axis in a stream along it (a three-bladed "propeller"
+        // at zero advance rotation): one wing + two rotated images must give the μ of the explicit
+        // three-wing mesh, up to the round-off of summing the same influences in another order.
+        let (mesh, wake) = blade();
+        let images = Images::rotational(3, Vec3::x(), Vec3::zeros()).unwrap();
+        let stream = Vec3::x();
+        let one = solve_with_images(&mesh, Some(&wake), &images, stream).unwrap();
+        let copies: Vec<Mesh> = images.transforms().iter().map(|t| mesh.transformed(t)).collect();
+        let full_mesh = Mesh::join(&copies);
+        let n = mesh.len();
+        let full_wake = Wake {
+            panels: images
+                .transforms()
+                .iter()
+                .flat_map(|t| wake.panels.iter().map(move |p| transformed(p, t)))
+                .collect(),
+            upper: (0..3).flat_map(|c| wake.upper.iter().map(move |u| u + c * n)).collect(),
+            lower: (0..3).flat_map(|c| wake.lower.iter().map(move |l| l + c * n)).collect(),
+        };
+        let full = solve(&full_mesh, Some(&full_wake), stream).unwrap();
+        let scale = one.mu.iter().map(|m| m.abs()).fold(0.0, f64::max);
+        assert!(scale > 1e-3, "the pitched wings lift");
+        for c in 0..3 {
+            for k in 0..n {
+                assert!(
+                    (full.mu[k + c * n] - one.mu[k]).abs() <= 1e-9 * scale,
+                    "copy {c} panel {k}"
+                );
+            }
+        }
+        // The same total force per blade along the axis (thrust-like) from the pressures.
+        let f_one = one.force_coefficient_area(&mesh).x;
+        let f_full = full.force_coefficient_area(&full_mesh).x / 3.0;
+        assert!(
+            (f_one - f_full).abs() <= 1e-6 * f_one.abs().max(1e-3),
+            "{f_one} vs {f_full}"
+        );
+        // One-fold images change nothing; a stream across the axis is refused.
+        let plain = solve(&mesh, Some(&wake), stream).unwrap();
+        let z1 = solve_with_images(
+            &mesh,
+            Some(&wake),
+            &Images::rotational(1, Vec3::x(), Vec3::zeros()).unwrap(),
+            stream,
+        )
+        .unwrap();
+        assert_eq!(plain.mu, z1.mu);
+        assert!(matches!(
+            solve_with_images(&mesh, Some(&wake), &images, Vec3::new(1.0, 0.1, 0.0)),
+            Err(BemError::AsymmetricInflow)
+        ));
     }
 
     #[test]

@@ -118,6 +118,55 @@ impl Mesh {
         }
     }
 
+    /// The mesh moved by the isometry `t` (same grid; vertex order reversed for a reflection so
+    /// that the normals still point into the fluid).
+    pub fn transformed(&self, t: &vortex_fmm::Transform) -> Self {
+        Self {
+            panels: self
+                .panels
+                .iter()
+                .map(|p| crate::bem::solve::transformed(p, t))
+                .collect(),
+            ..self.clone()
+        }
+    }
+
+    /// Several meshes of the same `ni` side by side in j, panel indices in order (the first mesh's
+    /// panels first), with no grid adjacency between them.
+    ///
+    /// # Panics
+    /// If the meshes differ in `ni` or periodicity, or none is given.
+    pub fn join(meshes: &[Mesh]) -> Self {
+        let first = &meshes[0];
+        assert!(
+            meshes
+                .iter()
+                .all(|m| m.ni == first.ni && m.periodic_i == first.periodic_i)
+        );
+        let ni = first.ni;
+        let mut out = Self {
+            panels: Vec::new(),
+            grid: Vec::new(),
+            ni,
+            nj: 0,
+            periodic_i: first.periodic_i,
+            index: Vec::new(),
+        };
+        for (c, m) in meshes.iter().enumerate() {
+            if c > 0 {
+                // An empty row keeps the meshes apart.
+                out.index.extend(std::iter::repeat_n(None, ni));
+                out.nj += 1;
+            }
+            let (offset, j0) = (out.panels.len(), out.nj);
+            out.panels.extend(m.panels.iter().cloned());
+            out.grid.extend(m.grid.iter().map(|&(i, j)| (i, j + j0)));
+            out.index.extend(m.index.iter().map(|k| k.map(|k| k + offset)));
+            out.nj += m.nj;
+        }
+        out
+    }
+
     /// The panel at grid cell (i, j), with i wrapped when the mesh is periodic in i.
     pub fn panel_at(&self, i: isize, j: isize) -> Option<usize> {
         let i = if self.periodic_i {
