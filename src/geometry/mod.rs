@@ -2,4 +2,6 @@
 //! uses, and the validation bodies (a sphere; the wing and the propeller follow).
 
 pub mod mesh;
+pub mod propeller;
+pub mod section;
 pub mod wing;
