@@ -9,6 +9,7 @@
 //! Lifting bodies (wake panels and the Kutta condition), the propeller and the loads follow.
 
 pub mod influence;
+pub mod openwater;
 pub mod solve;
 
 use thiserror::Error;

@@ -38,26 +38,41 @@ pub struct Wake {
 }
 
 impl Wake {
-    /// A flat wake from the trailing-edge points `te` (strip j between te\[j\] and te\[j + 1\]) to
-    /// `length` along `direction`, strip j carrying μ(`upper`\[j\]) − μ(`lower`\[j\]).
-    pub fn trailing(mesh: &Mesh, te: &[Vec3], upper: &[usize], lower: &[usize], direction: Vec3, length: f64) -> Self {
-        let d = direction.normalize() * length;
-        let mut panels = Vec::with_capacity(upper.len());
-        for j in 0..upper.len() {
-            let mut p = Panel::new([te[j], te[j + 1], te[j + 1] + d, te[j] + d])
-                .expect("a wake strip of non-zero width and length");
-            let up = mesh.panels[upper[j]].normal - mesh.panels[lower[j]].normal;
-            if p.normal.dot(&up) < 0.0 {
-                p.vertices.reverse();
-                p.normal = -p.normal;
-            }
-            panels.push(p);
-        }
+    /// A wake of panels from `corners` (any vertex order), panel k carrying
+    /// μ(`upper`\[k\]) − μ(`lower`\[k\]), each oriented with its normal on the upper surface's side.
+    ///
+    /// # Panics
+    /// If a wake panel has zero area or the lengths differ.
+    pub fn from_corners(mesh: &Mesh, corners: &[[Vec3; 4]], upper: &[usize], lower: &[usize]) -> Self {
+        assert!(corners.len() == upper.len() && upper.len() == lower.len());
+        let panels = corners
+            .iter()
+            .zip(upper.iter().zip(lower))
+            .map(|(c, (&u, &l))| {
+                let mut p = Panel::new(*c).expect("a wake panel of non-zero area");
+                let up = mesh.panels[u].normal - mesh.panels[l].normal;
+                if p.normal.dot(&up) < 0.0 {
+                    p.vertices.reverse();
+                    p.normal = -p.normal;
+                }
+                p
+            })
+            .collect();
         Self {
             panels,
             upper: upper.to_vec(),
             lower: lower.to_vec(),
         }
+    }
+
+    /// A flat wake from the trailing-edge points `te` (strip j between te\[j\] and te\[j + 1\]) to
+    /// `length` along `direction`, strip j carrying μ(`upper`\[j\]) − μ(`lower`\[j\]).
+    pub fn trailing(mesh: &Mesh, te: &[Vec3], upper: &[usize], lower: &[usize], direction: Vec3, length: f64) -> Self {
+        let d = direction.normalize() * length;
+        let corners: Vec<[Vec3; 4]> = (0..upper.len())
+            .map(|j| [te[j], te[j + 1], te[j + 1] + d, te[j] + d])
+            .collect();
+        Self::from_corners(mesh, &corners, upper, lower)
     }
 }
 
@@ -180,13 +195,31 @@ pub fn solve_with_images(
     images: &Images,
     freestream: Vec3,
 ) -> Result<Solution, BemError> {
+    if let Some(bad) = freestream.iter().find(|c| !c.is_finite()) {
+        return Err(BemError::NonFinite {
+            what: "free stream",
+            value: *bad,
+        });
+    }
+    solve_in_field(mesh, wake, images, &|_| freestream, freestream.norm())
+}
+
+/// [`solve_with_images`] in a steady inflow field `inflow(x)` (the blade-fixed frame's
+/// V_A − Ω × x for a propeller), with Cp = (|V_in|² − |q|²)/`reference_speed`², the steady
+/// Bernoulli equation in that frame (DESIGN §5.2).
+///
+/// # Errors
+/// As [`solve_with_images`]; [`BemError::AsymmetricInflow`] when V_in(T x) ≠ T V_in(x) at a
+/// collocation point for an image T.
+pub fn solve_in_field(
+    mesh: &Mesh,
+    wake: Option<&Wake>,
+    images: &Images,
+    inflow: &(dyn Fn(Vec3) -> Vec3 + Sync),
+    reference_speed: f64,
+) -> Result<Solution, BemError> {
     if mesh.is_empty() {
         return Err(BemError::EmptyMesh);
-    }
-    for (what, v) in [("free stream", freestream)] {
-        if let Some(bad) = v.iter().find(|c| !c.is_finite()) {
-            return Err(BemError::NonFinite { what, value: *bad });
-        }
     }
     if let Some(bad) = mesh
         .panels
@@ -199,9 +232,19 @@ pub fn solve_with_images(
             value: *bad,
         });
     }
+    let v_in: Vec<Vec3> = mesh.panels.iter().map(|p| inflow(p.centroid)).collect();
+    if let Some(bad) = v_in.iter().flat_map(|v| v.iter()).find(|c| !c.is_finite()) {
+        return Err(BemError::NonFinite {
+            what: "the inflow at a collocation point",
+            value: *bad,
+        });
+    }
     for t in images.transforms() {
-        if (t.vector(freestream) - freestream).norm() > 1e-12 * freestream.norm() {
-            return Err(BemError::AsymmetricInflow);
+        for (p, v) in mesh.panels.iter().zip(&v_in) {
+            let image = inflow(t.point(p.centroid));
+            if (image - t.vector(*v)).norm() > 1e-10 * v.norm().max(reference_speed) {
+                return Err(BemError::AsymmetricInflow);
+            }
         }
     }
     let n = mesh.len();
@@ -231,7 +274,7 @@ pub fn solve_with_images(
             }
         }
     }
-    let sigma: Vec<f64> = mesh.panels.iter().map(|p| -freestream.dot(&p.normal)).collect();
+    let sigma: Vec<f64> = mesh.panels.iter().zip(&v_in).map(|(p, v)| -v.dot(&p.normal)).collect();
     let sigma_col = Mat::from_fn(n, 1, |i, _| sigma[i]);
     let mut rhs = -(&m.source * &sigma_col);
     let lu = m.doublet.partial_piv_lu();
@@ -240,18 +283,19 @@ pub fn solve_with_images(
     if mu.iter().any(|v| !v.is_finite()) {
         return Err(BemError::Singular);
     }
-    let speed2 = freestream.norm_squared();
+    let speed2 = reference_speed * reference_speed;
     let velocity: Vec<Vec3> = (0..n)
         .map(|k| {
             let normal = mesh.panels[k].normal;
-            freestream - normal * normal.dot(&freestream) + surface_gradient(mesh, &mu, k)
+            v_in[k] - normal * normal.dot(&v_in[k]) + surface_gradient(mesh, &mu, k)
         })
         .collect();
     let cp = velocity
         .iter()
-        .map(|v| {
+        .zip(&v_in)
+        .map(|(v, vi)| {
             if speed2 > 0.0 {
-                1.0 - v.norm_squared() / speed2
+                (vi.norm_squared() - v.norm_squared()) / speed2
             } else {
                 0.0
             }

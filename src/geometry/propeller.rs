@@ -14,7 +14,8 @@
 //! downstream ([`RakeSign::PffDownstream`]); the sources do not say which way it points, so the
 //! other reading is selectable ([`RakeSign::PffUpstream`]) and its effect is to be measured.
 //!
-//! The blade is cut at `tip` (0.99 R as in the paper); the root section (at the hub radius) and
+//! The blade is cut at `tip` (0.99 R as in the paper); the trailing edge is closed at the camber
+//! line (the mesh's first and last chordwise points); the root section (at the hub radius) and
 //! the tip section are closed by caps: a row of panels on the section's own cylinder between its
 //! outline and its camber line.
 
@@ -231,9 +232,13 @@ impl<S: Section> Blade<'_, S> {
         let points: Vec<Vec<Vec3>> = (0..=nc)
             .map(|i| {
                 let (xc, side) = around(i);
+                // The trailing edge is closed at the camber line (the NACA 66 (mod) table ends with a
+                // finite thickness 0.0333 t: an open slit would break the internal Dirichlet
+                // condition and the wake must leave from one line).
+                let scale = if i == 0 || i == nc { 0.0 } else { 1.0 };
                 let mut column = Vec::with_capacity(n_radial + 3);
                 column.push(self.surface_point(radii[0], xc, side, 0.0));
-                column.extend(radii.iter().map(|&r| self.surface_point(r, xc, side, 1.0)));
+                column.extend(radii.iter().map(|&r| self.surface_point(r, xc, side, scale)));
                 column.push(self.surface_point(r_t, xc, side, 0.0));
                 column
             })

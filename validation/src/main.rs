@@ -4,8 +4,10 @@
 //!
 //! Cases available now: `fmm-tradeoff` (the speed–accuracy trade of vortex-fmm against the direct
 //! sum, with tolerance mode against the best fixed setting), `fmm3d` (side by side with FMM3D on
-//! the same points), and the particle method's `ring-speed`, `blob-diffusion` and `vpm-step`. Files go to `out/validation/<case>/` (CSV, JSON, PNG), written atomically.
+//! the same points), the particle method's `ring-speed`, `blob-diffusion`, `vpm-step`, `leapfrog`
+//! and `ring-viscous`, and the panel method's `pptc-bem`. Files go to `out/validation/<case>/` (CSV, JSON, PNG), written atomically.
 
+mod bem;
 mod common;
 mod fmm3d;
 mod tradeoff;
@@ -19,7 +21,8 @@ use clap::Parser;
 #[derive(Parser, Debug)]
 #[command(about = "Runs one validation case and prints one JSON object")]
 struct Args {
-    /// The case: fmm-tradeoff | fmm3d | ring-speed | blob-diffusion | vpm-step.
+    /// The case: fmm-tradeoff | fmm3d | ring-speed | blob-diffusion | vpm-step | leapfrog |
+    /// ring-viscous | pptc-bem.
     case: String,
     /// A reduced version (for CI): small N, few settings.
     #[arg(long)]
@@ -43,9 +46,10 @@ fn main() -> ExitCode {
         "vpm-step" => vpm::step_time(args.quick),
         "leapfrog" => vpm::leapfrog(args.quick),
         "ring-viscous" => vpm::ring_viscous(args.quick),
+        "pptc-bem" => bem::pptc(args.quick),
         other => Err(format!(
             "unknown case '{other}': available cases are fmm-tradeoff, fmm3d, ring-speed, blob-diffusion, \
-             vpm-step (the BEM and hybrid cases of DESIGN §6 come with their issues)"
+             vpm-step, leapfrog, ring-viscous, pptc-bem (the hybrid cases of DESIGN §6 come with their issue)"
         )),
     };
     match result {
