@@ -52,8 +52,7 @@ impl Wake {
                 let mut p = Panel::new(*c).expect("a wake panel of non-zero area");
                 let up = mesh.panels[u].normal - mesh.panels[l].normal;
                 if p.normal.dot(&up) < 0.0 {
-                    p.vertices.reverse();
-                    p.normal = -p.normal;
+                    p.flip();
                 }
                 p
             })

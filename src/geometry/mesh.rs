@@ -26,6 +26,12 @@ pub struct Panel {
 }
 
 impl Panel {
+    /// Reverses the panel: vertex order and normal.
+    pub fn flip(&mut self) {
+        self.vertices.reverse();
+        self.normal = -self.normal;
+    }
+
     /// A panel from four corner points (counter-clockwise seen from the fluid side; two may coincide).
     /// Returns `None` for a degenerate panel (zero area).
     pub fn new(corners: [Vec3; 4]) -> Option<Self> {
@@ -190,6 +196,12 @@ impl Mesh {
             .collect()
     }
 
+    /// Reverses every panel (vertex order and normal): for a grid generated with the fluid on the
+    /// other side.
+    pub fn flip_orientation(&mut self) {
+        self.panels.iter_mut().for_each(Panel::flip);
+    }
+
     /// Number of panels.
     pub fn len(&self) -> usize {
         self.panels.len()
@@ -231,10 +243,7 @@ pub fn sphere(radius: f64, n_polar: usize, n_azimuth: usize) -> Mesh {
     let mut mesh = Mesh::from_grid(&points, true);
     // The grid's orientation: (∂/∂φ) × (∂/∂θ) must point outward; flip every panel if it does not.
     if mesh.panels.first().is_some_and(|p| p.normal.dot(&p.centroid) < 0.0) {
-        for p in &mut mesh.panels {
-            p.vertices.reverse();
-            p.normal = -p.normal;
-        }
+        mesh.flip_orientation();
     }
     mesh
 }

@@ -247,10 +247,7 @@ impl<S: Section> Blade<'_, S> {
         // Outward normals: a back panel at mid-chord and mid-span faces upstream (−x).
         let probe = mesh.panel_at((nc * 3 / 4) as isize, (n_radial / 2 + 1) as isize);
         if probe.is_some_and(|k| mesh.panels[k].normal.x > 0.0) {
-            for p in &mut mesh.panels {
-                p.vertices.reverse();
-                p.normal = -p.normal;
-            }
+            mesh.flip_orientation();
         }
         mesh
     }

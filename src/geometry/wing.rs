@@ -91,10 +91,7 @@ impl Wing {
         // Orientation: outward normals (the upper mid-chord panels must point up).
         let mid = mesh.panel_at((nc * 3 / 4) as isize, (n_span / 2) as isize);
         if mid.is_some_and(|k| mesh.panels[k].normal.z < 0.0) {
-            for p in &mut mesh.panels {
-                p.vertices.reverse();
-                p.normal = -p.normal;
-            }
+            mesh.flip_orientation();
         }
         mesh
     }

@@ -31,7 +31,7 @@ use vortex_fmm::{Images, Par, Vec3};
 
 use crate::vpm::error::VpmError;
 use crate::vpm::particles::Particles;
-use crate::vpm::viscous::zeta;
+use crate::vpm::viscous::{check_cutoff, zeta};
 
 /// Cottet's dimensionless constant C for a Smagorinsky-equivalent constant C_s (filter width σ):
 /// C = (3π/5) C_s², from the simple-shear calibration of the [module docs](self).
@@ -61,13 +61,7 @@ pub fn cottet(
             hint: "a Smagorinsky constant ≥ 0, typically 0.1 to 0.2; 0 switches the model off",
         });
     }
-    if !(cutoff_sigmas.is_finite() && cutoff_sigmas >= 3.0) {
-        return Err(VpmError::InvalidSetting {
-            what: "subgrid kernel cutoff (in sigma)",
-            value: cutoff_sigmas,
-            hint: "at least 3; 5 keeps the kernel to 4e-6 of its peak",
-        });
-    }
+    check_cutoff("subgrid kernel cutoff (in sigma)", cutoff_sigmas)?;
     if u.len() != p.len() {
         return Err(VpmError::InvalidSetting {
             what: "number of velocities for the subgrid model",

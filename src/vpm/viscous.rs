@@ -15,6 +15,19 @@ use vortex_fmm::{Images, Par, Vec3};
 use crate::vpm::error::VpmError;
 use crate::vpm::particles::Particles;
 
+/// Checks a Gaussian pair kernel's cutoff in units of σ (at least 3).
+pub(crate) fn check_cutoff(what: &'static str, cutoff_sigmas: f64) -> Result<(), VpmError> {
+    if cutoff_sigmas.is_finite() && cutoff_sigmas >= 3.0 {
+        Ok(())
+    } else {
+        Err(VpmError::InvalidSetting {
+            what,
+            value: cutoff_sigmas,
+            hint: "at least 3; 5 keeps the kernel to 4e-6 of its peak",
+        })
+    }
+}
+
 /// ζ_σ(r) for r² = `r2`: the Gaussian core of standard deviation σ.
 pub fn zeta(r2: f64, sigma: f64) -> f64 {
     (-0.5 * r2 / (sigma * sigma)).exp() / (TAU.powf(1.5) * sigma.powi(3))
@@ -33,13 +46,7 @@ pub fn pse(p: &Particles, nu: f64, cutoff_sigmas: f64, images: &Images, par: Par
             hint: "a kinematic viscosity ≥ 0 (m²/s); 0 switches diffusion off",
         });
     }
-    if !(cutoff_sigmas.is_finite() && cutoff_sigmas >= 3.0) {
-        return Err(VpmError::InvalidSetting {
-            what: "PSE cutoff (in sigma)",
-            value: cutoff_sigmas,
-            hint: "at least 3; 5 keeps the kernel to 4e-6 of its peak",
-        });
-    }
+    check_cutoff("PSE cutoff (in sigma)", cutoff_sigmas)?;
     let sigma = p.sigma;
     let c = 2.0 * nu / (sigma * sigma);
     let (x, a, v) = (&p.x, &p.alpha, &p.volume);
