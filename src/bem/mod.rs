@@ -28,6 +28,24 @@ pub enum BemError {
         /// Its value.
         value: f64,
     },
+    /// A wake that cannot be built.
+    #[error("invalid wake: expected {what} (at wake panel {index})")]
+    InvalidWake {
+        /// What was expected.
+        what: &'static str,
+        /// The panel (or count) where it failed.
+        index: usize,
+    },
+    /// A numerical setting out of range.
+    #[error("{what} = {value} is out of range: {hint}")]
+    InvalidSetting {
+        /// The setting.
+        what: &'static str,
+        /// Its value.
+        value: f64,
+        /// What would do.
+        hint: &'static str,
+    },
     /// The free stream is not invariant under the image transforms.
     #[error("the inflow is not symmetric under the images: a rotational arrangement needs a stream along its axis")]
     AsymmetricInflow,

@@ -147,6 +147,45 @@ pub fn open_water<S: Section>(
             return Err(BemError::NonFinite { what, value: v });
         }
     }
+    let settings = [
+        (
+            "chordwise panels per side (n_half)",
+            n_half as f64,
+            2.0,
+            "at least 2 (30 in the paper)",
+        ),
+        (
+            "radial panels (n_radial)",
+            n_radial as f64,
+            1.0,
+            "at least 1 (25 in the paper)",
+        ),
+        (
+            "wake revolutions",
+            ow.revolutions,
+            0.05,
+            "a positive wake length, typically 2 to 5 turns",
+        ),
+        (
+            "wake panels per revolution",
+            ow.steps_per_revolution as f64,
+            4.0,
+            "at least 4, typically 20 to 40",
+        ),
+        ("number of blades", ow.blades as f64, 1.0, "at least 1"),
+    ];
+    for (what, value, least, hint) in settings {
+        if !(value >= least) {
+            return Err(BemError::InvalidSetting { what, value, hint });
+        }
+    }
+    if !(0.0..=1.0).contains(&ow.wake_pitch_blend) {
+        return Err(BemError::InvalidSetting {
+            what: "wake pitch blend",
+            value: ow.wake_pitch_blend,
+            hint: "between 0 (the inflow's V_A/n) and 1 (the geometric pitch)",
+        });
+    }
     let diameter = 2.0 * blade.table.radius;
     let omega = TAU * ow.n_rps;
     let v_a = ow.j * ow.n_rps * diameter;
@@ -181,7 +220,7 @@ pub fn open_water<S: Section>(
     let mut wake;
     let mut iteration = 0;
     loop {
-        wake = helical_wake(&mesh, &te, &pitch, steps, dtheta, &back, &face);
+        wake = helical_wake(&mesh, &te, &pitch, steps, dtheta, &back, &face)?;
         solution = solve_in_field(&mesh, Some(&wake), &images, &inflow, reference)?;
         let (kt, _, _, _) = loads(blade, &mesh, &solution, &inflow, ow, n_half, &radii);
         kt_history.push(kt);
@@ -267,7 +306,7 @@ fn helical_wake(
     dtheta: f64,
     back: &[usize],
     face: &[usize],
-) -> Wake {
+) -> Result<Wake, BemError> {
     let lines: Vec<Vec<Vec3>> = te
         .iter()
         .zip(pitch)

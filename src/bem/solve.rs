@@ -41,32 +41,69 @@ impl Wake {
     /// A wake of panels from `corners` (any vertex order), panel k carrying
     /// μ(`upper`\[k\]) − μ(`lower`\[k\]), each oriented with its normal on the upper surface's side.
     ///
-    /// # Panics
-    /// If a wake panel has zero area or the lengths differ.
-    pub fn from_corners(mesh: &Mesh, corners: &[[Vec3; 4]], upper: &[usize], lower: &[usize]) -> Self {
-        assert!(corners.len() == upper.len() && upper.len() == lower.len());
+    /// # Errors
+    /// [`BemError::InvalidWake`] for a panel of zero area, a body panel index out of range, or
+    /// lengths that differ.
+    pub fn from_corners(
+        mesh: &Mesh,
+        corners: &[[Vec3; 4]],
+        upper: &[usize],
+        lower: &[usize],
+    ) -> Result<Self, BemError> {
+        if corners.len() != upper.len() || upper.len() != lower.len() {
+            return Err(BemError::InvalidWake {
+                what: "one upper and one lower body panel per wake panel",
+                index: corners.len().min(upper.len()).min(lower.len()),
+            });
+        }
         let panels = corners
             .iter()
             .zip(upper.iter().zip(lower))
-            .map(|(c, (&u, &l))| {
-                let mut p = Panel::new(*c).expect("a wake panel of non-zero area");
+            .enumerate()
+            .map(|(k, (c, (&u, &l)))| {
+                if u >= mesh.len() || l >= mesh.len() {
+                    return Err(BemError::InvalidWake {
+                        what: "a trailing-edge panel index within the mesh",
+                        index: k,
+                    });
+                }
+                let mut p = Panel::new(*c).ok_or(BemError::InvalidWake {
+                    what: "wake panels of non-zero area",
+                    index: k,
+                })?;
                 let up = mesh.panels[u].normal - mesh.panels[l].normal;
                 if p.normal.dot(&up) < 0.0 {
                     p.flip();
                 }
-                p
+                Ok(p)
             })
-            .collect();
-        Self {
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
             panels,
             upper: upper.to_vec(),
             lower: lower.to_vec(),
-        }
+        })
     }
 
     /// A flat wake from the trailing-edge points `te` (strip j between te\[j\] and te\[j + 1\]) to
     /// `length` along `direction`, strip j carrying μ(`upper`\[j\]) − μ(`lower`\[j\]).
-    pub fn trailing(mesh: &Mesh, te: &[Vec3], upper: &[usize], lower: &[usize], direction: Vec3, length: f64) -> Self {
+    ///
+    /// # Errors
+    /// As [`Wake::from_corners`]; too few trailing-edge points.
+    pub fn trailing(
+        mesh: &Mesh,
+        te: &[Vec3],
+        upper: &[usize],
+        lower: &[usize],
+        direction: Vec3,
+        length: f64,
+    ) -> Result<Self, BemError> {
+        if te.len() != upper.len() + 1 {
+            return Err(BemError::InvalidWake {
+                what: "one more trailing-edge point than strips",
+                index: te.len(),
+            });
+        }
         let d = direction.normalize() * length;
         let corners: Vec<[Vec3; 4]> = (0..upper.len())
             .map(|j| [te[j], te[j + 1], te[j + 1] + d, te[j] + d])
@@ -383,7 +420,7 @@ mod tests {
         let mesh = wing.mesh(n_half, n_span);
         let a = alpha_deg.to_radians();
         let stream = Vec3::new(a.cos(), 0.0, a.sin());
-        let wake = wing.wake(&mesh, n_half, n_span, stream, 50.0 * wing.span);
+        let wake = wing.wake(&mesh, n_half, n_span, stream, 50.0 * wing.span).unwrap();
         let sol = solve(&mesh, Some(&wake), stream).unwrap();
         let lift_dir = Vec3::new(-a.sin(), 0.0, a.cos());
         let span_width = |p: &Panel| {
@@ -445,7 +482,7 @@ mod tests {
         let wing = Wing::elliptic(6.0, 0.12);
         let (n_half, n_span) = (8, 10);
         let mesh = wing.mesh(n_half, n_span);
-        let wake = wing.wake(&mesh, n_half, n_span, Vec3::x(), 20.0 * wing.span);
+        let wake = wing.wake(&mesh, n_half, n_span, Vec3::x(), 20.0 * wing.span).unwrap();
         let pitch = Transform::rotation_about(Vec3::y(), Vec3::new(0.25, 0.0, 0.0), -6f64.to_radians());
         let out = Transform::translation(Vec3::new(0.0, 0.5 + 0.5 * wing.span, 0.0)).after(&pitch);
         let moved = mesh.transformed(&out);

@@ -147,6 +147,29 @@ impl BladeTable {
         if t.r_r.len() < 2 || t.r_r.windows(2).any(|w| !(w[1] > w[0])) {
             return Err("r_R must hold at least two increasing stations".into());
         }
+        if !(radius.is_finite() && radius > 0.0) {
+            return Err(format!("the propeller radius must be a length > 0 (got {radius} m)"));
+        }
+        for (name, column, strictly) in [
+            ("c_mm", &t.chord, true),
+            ("P_mm", &t.pitch, true),
+            ("tmax_mm", &t.thickness, false),
+        ] {
+            if let Some(k) = column
+                .iter()
+                .position(|&v| if strictly { !(v > 0.0) } else { !(v >= 0.0) })
+            {
+                return Err(format!(
+                    "column `{name}` must be {} (station {}, r/R = {})",
+                    if strictly { "> 0" } else { "≥ 0" },
+                    k + 1,
+                    t.r_r[k]
+                ));
+            }
+        }
+        if let Some(k) = t.r_r.iter().position(|&r| !(r > 0.0 && r <= 1.0)) {
+            return Err(format!("column `r_R` must lie in (0, 1] (station {})", k + 1));
+        }
         Ok(t)
     }
 
@@ -285,6 +308,13 @@ mod tests {
         )
         .unwrap_err();
         assert!(err.contains("line 3") && err.contains("c_mm"), "{err}");
+        let err = BladeTable::parse(
+            &format!("{header}\n0.3,45,350,1,0,13,0.7\n0.4,-1,350,1,0,13,0.7\n"),
+            0.125,
+        )
+        .unwrap_err();
+        assert!(err.contains("`c_mm` must be > 0") && err.contains("station 2"), "{err}");
+        assert!(BladeTable::load(Path::new("/nonexistent.csv"), 0.125).is_err());
     }
 
     #[test]

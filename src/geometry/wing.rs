@@ -4,6 +4,7 @@
 //! (cosine spacing, refined at the tips). The elliptic planform's chord vanishes at the tips, which
 //! closes the body with triangular panels.
 
+use crate::bem::BemError;
 use crate::bem::solve::Wake;
 use crate::geometry::mesh::{Mesh, Vec3};
 
@@ -101,9 +102,16 @@ impl Wing {
     /// The steady wake of [`Wing::mesh`]`(n_half, n_span)`: one strip per spanwise panel row from
     /// the trailing edge, `length` along `direction`, carrying μ(upper TE panel) − μ(lower TE panel).
     ///
-    /// # Panics
-    /// If `mesh` is not the wing's mesh of that size (a trailing-edge panel is missing).
-    pub fn wake(&self, mesh: &Mesh, n_half: usize, n_span: usize, direction: Vec3, length: f64) -> Wake {
+    /// # Errors
+    /// [`BemError::InvalidWake`] if `mesh` is not the wing's mesh of that size.
+    pub fn wake(
+        &self,
+        mesh: &Mesh,
+        n_half: usize,
+        n_span: usize,
+        direction: Vec3,
+        length: f64,
+    ) -> Result<Wake, BemError> {
         use std::f64::consts::PI;
         let te: Vec<Vec3> = (0..=n_span)
             .map(|j| {
@@ -112,9 +120,16 @@ impl Wing {
                 Vec3::new(0.25 * (self.root_chord - c) + c, y, 0.0)
             })
             .collect();
-        let panel = |i: usize, j: usize| mesh.panel_at(i as isize, j as isize).expect("the wing's own mesh");
-        let upper: Vec<usize> = (0..n_span).map(|j| panel(2 * n_half - 1, j)).collect();
-        let lower: Vec<usize> = (0..n_span).map(|j| panel(0, j)).collect();
+        let panel = |i: usize, j: usize| {
+            mesh.panel_at(i as isize, j as isize).ok_or(BemError::InvalidWake {
+                what: "the wing's own mesh of this size (a trailing-edge panel is missing)",
+                index: j,
+            })
+        };
+        let upper = (0..n_span)
+            .map(|j| panel(2 * n_half - 1, j))
+            .collect::<Result<Vec<_>, _>>()?;
+        let lower = (0..n_span).map(|j| panel(0, j)).collect::<Result<Vec<_>, _>>()?;
         Wake::trailing(mesh, &te, &upper, &lower, direction, length)
     }
 }
