@@ -11,8 +11,10 @@
 //!   core, G_σ = erf(r/√2σ)/(4πr)), [`Singular`] (1/(4πr)), [`RosenheadMoore`], [`WinckelmansLeonard`].
 //! * **Tree.** An adaptive octree ([`tree`]), split at each cell's bounding-box centre.
 //! * **Expansions.** Cartesian Taylor series of order p ([`expansion`]): P2M, M2M (exact), M2L
-//!   truncated at |k| + |m| ≤ p with the derivative tensor ∂^k G shared by the four channels
-//!   (ψ_x, ψ_y, ψ_z, Φ), L2L (exact), L2P giving u and ∇u.
+//!   truncated at |k| + |m| ≤ q with the derivative tensor ∂^k G shared by the four channels
+//!   (ψ_x, ψ_y, ψ_z, Φ), where q ≤ p is the pair's own order (the MAC's worst pairs keep p; better
+//!   separated ones need less for the same bound, see `traversal.rs`), L2L (exact), L2P giving u
+//!   and ∇u.
 //! * **Traversal.** Dual-tree (Dehnen 2002): M2L when r_A + r_B < θ |c_A − c_B|, P2P between leaves
 //!   otherwise. G_σ is entire, so the series converge at any separation: no near-field floor in σ.
 //! * **Near field.** The direct sum ([`direct`]), vectorised, is also the test oracle.

@@ -23,7 +23,8 @@ pub enum Par {
 /// Parameters of one FMM evaluation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FmmParams {
-    /// Expansion order p (the M2L keeps |k| + |m| ≤ p). 0..=[`MAX_ORDER`].
+    /// Expansion order p (an M2L at the MAC's limit keeps |k| + |m| ≤ p; better separated pairs a
+    /// lower order with the same error bound). 0..=[`MAX_ORDER`].
     pub order: usize,
     /// Opening angle θ in [0, 1); θ = 0 makes every interaction direct.
     pub theta: f64,

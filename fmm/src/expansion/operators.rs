@@ -1,7 +1,8 @@
 //! The five expansion operators P2M, M2M, M2L, L2L, L2P on 4-channel coefficient arrays, in the
 //! scaled conventions of the `expansion` module doc. All of them **add** into their output.
 //!
-//! Truncation: M2L keeps |k| + |m| ≤ p (Dehnen 2002); M2M and L2L are exact re-expansions of the
+//! Truncation: M2L keeps |k| + |m| ≤ p (Dehnen 2002), or ≤ q < p for a better separated pair
+//! ([`m2l_to_order`]); M2M and L2L are exact re-expansions of the
 //! truncated series (binomial shifts), so they are exact to round-off.
 
 use super::multi_index::{MultiIndexTable, NONE, n_coefficients};
