@@ -26,7 +26,7 @@ use vortex_fmm::Images;
 use crate::bem::BemError;
 use crate::bem::influence::{DEFAULT_FAR, Side, influence};
 use crate::bem::solve::{Solution, Wake, solve_in_field, transformed};
-use crate::geometry::mesh::{Mesh, Vec3};
+use crate::geometry::mesh::{Mesh, Panel, Vec3};
 use crate::geometry::propeller::Blade;
 use crate::geometry::section::{Section, pchip};
 
@@ -241,10 +241,11 @@ pub fn open_water<S: Section>(
                     .collect::<Vec<_>>()
             })
             .collect();
+        let field = InducedField::new(&mesh, &solution, &wake, &images);
         let velocities: Vec<Vec3> = samples
             .clone()
             .into_par_iter()
-            .map(|(_, x)| inflow(x) + perturbation_velocity(&mesh, &solution, &wake, &images, x))
+            .map(|(_, x)| inflow(x) + field.velocity(x))
             .collect();
         let strips = te.len() - 1;
         let (mut sum_x, mut sum_t, mut sum_r) = (vec![0.0; strips], vec![0.0; strips], vec![0.0; strips]);
@@ -324,20 +325,44 @@ fn helical_wake(
     Wake::from_corners(mesh, &corners, &upper, &lower)
 }
 
-/// The perturbation velocity of the solved body, its wake and their images at `x`.
-pub fn perturbation_velocity(mesh: &Mesh, sol: &Solution, wake: &Wake, images: &Images, x: Vec3) -> Vec3 {
-    let mut u = Vec3::zeros();
-    for t in images.transforms() {
-        for (k, p) in mesh.panels.iter().enumerate() {
-            let f = influence(&transformed(p, t), x, Side::Outer, DEFAULT_FAR);
-            u += f.source_u * sol.sigma[k] + f.doublet_u * sol.mu[k];
+/// The perturbation velocity field of a solved body, its wake and their images: every panel
+/// copy and its strengths, transformed once, for evaluation at many points.
+pub struct InducedField {
+    /// (panel copy, source σ, doublet μ).
+    elements: Vec<(Panel, f64, f64)>,
+}
+
+impl InducedField {
+    /// The field of `sol` on `mesh` with `wake`, all copied by `images`.
+    pub fn new(mesh: &Mesh, sol: &Solution, wake: &Wake, images: &Images) -> Self {
+        let mut elements = Vec::with_capacity(images.len() * (mesh.len() + wake.panels.len()));
+        for t in images.transforms() {
+            elements.extend(
+                mesh.panels
+                    .iter()
+                    .enumerate()
+                    .map(|(k, p)| (transformed(p, t), sol.sigma[k], sol.mu[k])),
+            );
+            elements.extend(
+                wake.panels
+                    .iter()
+                    .enumerate()
+                    .map(|(w, p)| (transformed(p, t), 0.0, sol.wake_mu[w])),
+            );
         }
-        for (w, p) in wake.panels.iter().enumerate() {
-            let f = influence(&transformed(p, t), x, Side::Outer, DEFAULT_FAR);
-            u += f.doublet_u * sol.wake_mu[w];
-        }
+        Self { elements }
     }
-    u
+
+    /// The perturbation velocity at `x`.
+    pub fn velocity(&self, x: Vec3) -> Vec3 {
+        self.elements
+            .iter()
+            .map(|(p, sigma, mu)| {
+                let f = influence(p, x, Side::Outer, DEFAULT_FAR);
+                f.source_u * *sigma + f.doublet_u * *mu
+            })
+            .sum()
+    }
 }
 
 /// (K_T, K_Q, K_T pressure, K_Q pressure) of the whole propeller from one blade's solution.

@@ -286,6 +286,16 @@ mod tests {
         BladeTable::load(&path, 0.125).expect("the PPTC table")
     }
 
+    /// The PPTC blade as the paper meshes it: NACA 66 (mod) + a = 0.8, tip cut at 0.99 R.
+    fn pptc_blade(t: &BladeTable) -> Blade<'_, Naca66a08> {
+        Blade {
+            table: t,
+            section: &Naca66a08,
+            rake_sign: RakeSign::PffDownstream,
+            tip: 0.99,
+        }
+    }
+
     #[test]
     fn pptc_table_reads_and_gives_the_expanded_area_ratio() {
         let t = pptc();
@@ -320,12 +330,7 @@ mod tests {
     #[test]
     fn blade_geometry_follows_the_table() {
         let t = pptc();
-        let blade = Blade {
-            table: &t,
-            section: &Naca66a08,
-            rake_sign: RakeSign::PffDownstream,
-            tip: 0.99,
-        };
+        let blade = pptc_blade(&t);
         let r_r = 0.7;
         let r = r_r * t.radius;
         // Sections lie on their cylinder.
@@ -355,12 +360,7 @@ mod tests {
     #[test]
     fn blade_mesh_is_closed() {
         let t = pptc();
-        let blade = Blade {
-            table: &t,
-            section: &Naca66a08,
-            rake_sign: RakeSign::PffDownstream,
-            tip: 0.99,
-        };
+        let blade = pptc_blade(&t);
         let m = blade.mesh(30, 25);
         assert!(m.len() >= 60 * 25);
         // Caps close the blade: Σ n A vanishes up to the gaps that the mean-plane projection of

@@ -225,36 +225,29 @@ impl Rhs {
                 .dalpha
                 .extend(p.alpha.iter().zip(&out.gradient).map(|(a, g)| s.rate(a, g))),
         }
-        let mut t_pairs = 0.0;
+        // Pair-sum terms (PSE, subgrid model), each only when the scene has it.
+        let t_pairs_start = Instant::now();
+        let mut add = |rates: Vec<Vec3>| out.dalpha.iter_mut().zip(&rates).for_each(|(d, v)| *d += v);
         if self.physics.viscosity > 0.0 {
-            let t = Instant::now();
-            let diffusion = pse(
+            add(pse(
                 p,
                 self.physics.viscosity,
                 self.physics.pse_cutoff,
                 &self.images,
                 self.par,
-            )?;
-            for (d, v) in out.dalpha.iter_mut().zip(&diffusion) {
-                *d += v;
-            }
-            t_pairs += t.elapsed().as_secs_f64();
+            )?);
         }
         if self.physics.subgrid_cs > 0.0 {
-            let t = Instant::now();
-            let sgs = cottet(
+            add(cottet(
                 p,
                 &out.dx,
                 self.physics.subgrid_cs,
                 self.physics.pse_cutoff,
                 &self.images,
                 self.par,
-            )?;
-            for (d, v) in out.dalpha.iter_mut().zip(&sgs) {
-                *d += v;
-            }
-            t_pairs += t.elapsed().as_secs_f64();
+            )?);
         }
+        let t_pairs = t_pairs_start.elapsed().as_secs_f64();
         self.timing.pairs_s += t_pairs;
         self.timing.other_s += start.elapsed().as_secs_f64() - fmm_s - t_pairs;
         self.timing.evaluations += 1;
