@@ -17,7 +17,7 @@ use rayon::prelude::{IndexedParallelIterator, IntoParallelRefMutIterator, Parall
 use crate::error::FmmError;
 use crate::geom::{Mat3, Vec3};
 use crate::images::{ImageSources, Images};
-use crate::kernel::{Kernel, Output};
+use crate::kernel::{Kernel, Output, PairFactorLanes, PairFactors};
 use crate::params::Par;
 use crate::sources::{Field, Sources, Targets};
 
@@ -249,10 +249,30 @@ fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, co
     x: [f64; 3],
     acc: &mut Acc,
 ) {
+    // Chunk forms pay off with the gradient (Gaussian u + ∇u: 1.0e8 → 1.45e8 pairs/s in
+    // `p2p_rate`, 10–15 % off the FMM at N = 1e5); for velocity alone the fused loop was faster
+    // (1.6e8 against 1.26e8 pairs/s), so it keeps the per-lane call (ARCHITECTURE.md).
+    let chunked = GRAD && kernel.has_chunk_forms();
+    let factors = if chunked {
+        let r2: [f64; LANES] = std::array::from_fn(|l| {
+            let r = [x[0] - c.y[0][l], x[1] - c.y[1][l], x[2] - c.y[2][l]];
+            r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+        });
+        kernel.pair_factor_lanes(&r2)
+    } else {
+        PairFactorLanes::default()
+    };
     for l in 0..LANES {
         let r = [x[0] - c.y[0][l], x[1] - c.y[1][l], x[2] - c.y[2][l]];
-        let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
-        let f = kernel.pair_factors(r2);
+        let f = if chunked {
+            PairFactors {
+                d1: factors.d1[l],
+                d2: factors.d2[l],
+                d3: factors.d3[l],
+            }
+        } else {
+            kernel.pair_factors(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        };
         if VORT {
             let a = [c.a[0][l], c.a[1][l], c.a[2][l]];
             let rxa = [

@@ -17,6 +17,7 @@
 
 use super::multi_index::{MultiIndexTable, n_coefficients};
 use crate::kernel::Kernel;
+use crate::kernel::special::mul_add;
 
 /// Scratch space for [`derivative_tensor_into`]: two levels of coefficients, plus D_n.
 #[derive(Clone, Debug, Default)]
@@ -76,11 +77,24 @@ pub fn scaled_derivative_tensor_to_order_into<K: Kernel>(
     scratch.upper[0] = scratch.radial[p];
     for level in (0..p).rev() {
         let len = n_coefficients(p - level);
-        let dest: &mut [f64] = if level == 0 { out } else { &mut scratch.lower };
+        let dest: &mut [f64] = if level == 0 {
+            &mut out[..len]
+        } else {
+            &mut scratch.lower[..len]
+        };
         let next = &scratch.upper[..n];
         dest[0] = scratch.radial[level];
-        for (v, s) in dest[1..len].iter_mut().zip(&table.steps()[1..len]) {
-            *v = unit[s.dir as usize] * next[s.j1 as usize] + s.km1 * next[s.j2 as usize];
+        let km1 = table.km1();
+        for r in table.runs(p - level) {
+            let (start, n_run) = (r.start as usize, r.len as usize);
+            let (j1, j2, ui) = (r.j1 as usize, r.j2 as usize, unit[r.dir as usize]);
+            let out = &mut dest[start..start + n_run];
+            let from1 = &next[j1..j1 + n_run];
+            let from2 = &next[j2..j2 + n_run];
+            let coef = &km1[start..start + n_run];
+            for ((v, &f1), (&f2, &c)) in out.iter_mut().zip(from1).zip(from2.iter().zip(coef)) {
+                *v = mul_add(c, f2, ui * f1);
+            }
         }
         if level > 0 {
             std::mem::swap(&mut scratch.upper, &mut scratch.lower);

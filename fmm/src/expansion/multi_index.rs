@@ -23,6 +23,26 @@ pub struct Step {
     pub inv_kd: f64,
 }
 
+/// A maximal run of consecutive multi-indices whose recurrence [`Step`]s share the direction and
+/// step through consecutive idx(k − e_i) (and consecutive idx(k − 2e_i), or have none): in graded
+/// order the indices of degree d with k_x ≥ 1 map onto all of degree d − 1 in order, and so on per
+/// direction, so a degree is covered by three runs (x, y, z). The recurrences then run as contiguous,
+/// vectorisable loops instead of gathers.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Run {
+    /// First index k of the run.
+    pub start: u32,
+    /// Number of indices.
+    pub len: u32,
+    /// Direction i.
+    pub dir: u32,
+    /// idx(k − e_i) of the first index.
+    pub j1: u32,
+    /// idx(k − 2e_i) of the first index; indices without k − 2e_i (zero coefficient) read a
+    /// stand-in of lower degree.
+    pub j2: u32,
+}
+
 /// Number of multi-indices with |k| ≤ p: (p+1)(p+2)(p+3)/6.
 pub const fn n_coefficients(p: usize) -> usize {
     (p + 1) * (p + 2) * (p + 3) / 6
@@ -42,6 +62,14 @@ pub struct MultiIndexTable {
     down2: Vec<u32>,
     /// The recurrence of `down`, packed for the derivative-tensor and monomial inner loops.
     steps: Vec<Step>,
+    /// k_i − 1 of each step (0 without k − 2e_i), contiguous for the run loops.
+    km1: Vec<f64>,
+    /// 1/k_i of each step (0 at k = 0), contiguous for the run loops.
+    inv_kd: Vec<f64>,
+    /// The steps of indices 1.. as [`Run`]s in index order.
+    runs: Vec<Run>,
+    /// `runs_to_degree[d]`: the number of runs covering the indices of degree ≤ d.
+    runs_to_degree: Vec<usize>,
     /// idx(k + e_d) for d = 0..3, or NONE when |k| = p.
     up: Vec<[u32; 3]>,
     /// Flattened idx(a + b): for each a, the b's with |b| ≤ p − |a| (a prefix), starting at `sum_offset[a]`.
@@ -84,7 +112,7 @@ impl MultiIndexTable {
                 up[i][d] = lookup(kp);
             }
         }
-        let steps = (0..n)
+        let steps: Vec<Step> = (0..n)
             .map(|i| {
                 let d = dir[i] as usize;
                 let kd = indices[i][d] as f64;
@@ -103,6 +131,20 @@ impl MultiIndexTable {
                 }
             })
             .collect();
+        let steps: Vec<Step> = steps;
+        let runs = runs_of(&steps, |i| {
+            let d = (0..=p).find(|&d| i < n_coefficients(d)).unwrap_or(p);
+            if d == 0 { 0 } else { n_coefficients(d - 1) }
+        });
+        let runs_to_degree = (0..=p)
+            .map(|d| {
+                runs.iter()
+                    .take_while(|r| (r.start as usize) < n_coefficients(d))
+                    .count()
+            })
+            .collect();
+        let km1 = steps.iter().map(|s| s.km1).collect();
+        let inv_kd = steps.iter().map(|s| s.inv_kd).collect();
         let mut sum_idx = Vec::new();
         let mut sum_offset = Vec::with_capacity(n);
         for a in &indices {
@@ -123,6 +165,10 @@ impl MultiIndexTable {
             down1,
             down2,
             steps,
+            km1,
+            inv_kd,
+            runs,
+            runs_to_degree,
             up,
             sum_idx,
             sum_offset,
@@ -188,16 +234,86 @@ impl MultiIndexTable {
         &self.steps
     }
 
+    /// The recurrence runs covering the indices 1..n_coefficients(`degree`) (`degree` ≤ p).
+    #[inline]
+    pub fn runs(&self, degree: usize) -> &[Run] {
+        &self.runs[..self.runs_to_degree[degree]]
+    }
+
+    /// k_i − 1 per index (0 where there is no k − 2e_i), aligned with the indices.
+    #[inline]
+    pub fn km1(&self) -> &[f64] {
+        &self.km1
+    }
+
     /// Writes y^k / k! for every |k| ≤ `degree` into `out` (a prefix of the table's order).
     ///
-    /// Recurrence: y^k/k! = (y_i / k_i) · y^(k−e_i)/(k−e_i)!.
+    /// Recurrence: y^k/k! = (y_i / k_i) · y^(k−e_i)/(k−e_i)!, run by run.
     pub fn scaled_monomials_into(&self, y: [f64; 3], degree: usize, out: &mut [f64]) {
-        let n = n_coefficients(degree);
         out[0] = 1.0;
-        for (i, s) in self.steps[..n].iter().enumerate().skip(1) {
-            out[i] = out[s.j1 as usize] * y[s.dir as usize] * s.inv_kd;
+        for r in self.runs(degree) {
+            let (start, len) = (r.start as usize, r.len as usize);
+            let (done, rest) = out.split_at_mut(start);
+            let from = &done[r.j1 as usize..r.j1 as usize + len];
+            let yi = y[r.dir as usize];
+            for ((o, &f), &w) in rest[..len].iter_mut().zip(from).zip(&self.inv_kd[start..start + len]) {
+                *o = f * yi * w;
+            }
         }
     }
+}
+
+/// Groups steps 1.. into maximal [`Run`]s (see there). An index without k − 2e_i (k_i − 1 = 0)
+/// takes the run's next j2 as a stand-in: its coefficient is zero, and the stand-in lies below the
+/// run's degree, where the recurrences' inputs are finite.
+fn runs_of(steps: &[Step], degree_start: impl Fn(usize) -> usize) -> Vec<Run> {
+    struct Open {
+        run: Run,
+        j2: Option<u32>,
+    }
+    let close = |o: Open| Run {
+        j2: o.j2.unwrap_or(o.run.j1),
+        ..o.run
+    };
+    let mut runs = Vec::new();
+    let mut open: Option<Open> = None;
+    for (i, s) in steps.iter().enumerate().skip(1) {
+        let own_j2 = (s.km1 > 0.0).then_some(s.j2);
+        if let Some(o) = open.as_mut() {
+            let offset = i as u32 - o.run.start;
+            let limit = degree_start(o.run.start as usize) as u32;
+            let j2 = match (o.j2, own_j2) {
+                (Some(b), Some(j)) => (b + offset == j).then_some(Some(b)),
+                (None, Some(j)) => j.checked_sub(offset).map(Some),
+                (b, None) => Some(b),
+            };
+            let fits = |b: Option<u32>| b.is_none_or(|b| b + offset < limit);
+            if let Some(j2) = j2.filter(|&b| fits(b))
+                && o.run.dir == s.dir
+                && o.run.j1 + offset == s.j1
+                && degree_start(i) == limit as usize
+            {
+                o.run.len += 1;
+                o.j2 = j2;
+                continue;
+            }
+        }
+        if let Some(o) = open.take() {
+            runs.push(close(o));
+        }
+        open = Some(Open {
+            run: Run {
+                start: i as u32,
+                len: 1,
+                dir: s.dir,
+                j1: s.j1,
+                j2: NONE,
+            },
+            j2: own_j2,
+        });
+    }
+    runs.extend(open.map(close));
+    runs
 }
 
 /// Position of k in graded order: offset of its degree plus its rank within the degree.
@@ -247,6 +363,31 @@ mod tests {
                     assert_eq!(u, NONE);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn runs_cover_every_step_contiguously() {
+        for p in [0usize, 1, 2, 5, 12] {
+            let t = MultiIndexTable::new(p);
+            let mut next = 1u32;
+            for r in t.runs(p) {
+                assert_eq!(r.start, next, "runs are in index order without gaps");
+                let degree_start = n_coefficients(t.degree(r.start as usize) - 1) as u32;
+                for o in 0..r.len {
+                    let s = t.steps()[(r.start + o) as usize];
+                    assert_eq!((s.dir, s.j1), (r.dir, r.j1 + o));
+                    if s.km1 > 0.0 {
+                        assert_eq!(s.j2, r.j2 + o);
+                    }
+                    // Stand-ins lie below the run's degree.
+                    assert!(r.j2 + o < degree_start);
+                }
+                next += r.len;
+            }
+            assert_eq!(next as usize, t.len());
+            // Three runs (x, y, z) per degree ≥ 2; degree 1 has one per direction too.
+            assert_eq!(t.runs(p).len(), 3 * p, "p = {p}");
         }
     }
 

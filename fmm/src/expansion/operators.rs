@@ -159,14 +159,14 @@ fn dot_gather(t: &[f64], idx: &[u32], m: &[Coef]) -> Coef {
         for k in 0..PARTIAL_SUMS {
             let tv = t[ci[k] as usize];
             for c in 0..N_CHANNELS {
-                acc[k][c] += tv * cm[k][c];
+                acc[k][c] = tv.mul_add(cm[k][c], acc[k][c]);
             }
         }
     }
     for (&i, mb) in chunks_i.remainder().iter().zip(chunks_m.remainder()) {
         let tv = t[i as usize];
         for c in 0..N_CHANNELS {
-            acc[0][c] += tv * mb[c];
+            acc[0][c] = tv.mul_add(mb[c], acc[0][c]);
         }
     }
     reduce(acc)

@@ -29,6 +29,7 @@
 //! ```
 
 use super::Kernel;
+use crate::direct::LANES;
 use crate::error::FmmError;
 use crate::params::MAX_ORDER;
 
@@ -130,6 +131,8 @@ pub enum Check {
     FarField,
     /// `scaled_radial_derivatives` is finite and equals r^{2n+1} D_n.
     ScaledRadial,
+    /// `pair_factor_lanes` equals `pair_factors` lane by lane.
+    PairFactorLanes,
 }
 
 impl std::fmt::Display for Check {
@@ -141,6 +144,7 @@ impl std::fmt::Display for Check {
             Check::Origin => "pair factors at r = 0",
             Check::FarField => "Coulomb far field",
             Check::ScaledRadial => "scaled radial derivatives d_n = r^(2n+1) D_n",
+            Check::PairFactorLanes => "pair factors per chunk vs per lane",
         })
     }
 }
@@ -238,9 +242,45 @@ pub fn check<K: Kernel + ?Sized>(kernel: &K, spec: &ConformanceSpec) -> Result<C
         let dev = check_finite_difference(kernel, spec, r, &d)?;
         report.finite_difference_max_rel = report.finite_difference_max_rel.max(dev);
     }
+    check_pair_factor_lanes(kernel, spec)?;
     check_origin(kernel, spec)?;
     report.far_field_rel = check_far_field(kernel, spec)?;
     Ok(report)
+}
+
+/// Check 7: `pair_factor_lanes` against `pair_factors`, on one-radius chunks and on chunks of
+/// [`LANES`] consecutive radii (wrapping around).
+fn check_pair_factor_lanes<K: Kernel + ?Sized>(kernel: &K, spec: &ConformanceSpec) -> Result<(), ConformanceFailure> {
+    let r2_of = |i: usize| {
+        let r = radius(spec, i % spec.n_radii);
+        r * r
+    };
+    for i in 0..spec.n_radii {
+        let one = [r2_of(i); LANES];
+        let consecutive: [f64; LANES] = std::array::from_fn(|l| r2_of(i + l));
+        for r2 in [one, consecutive] {
+            let lanes = kernel.pair_factor_lanes(&r2);
+            for l in 0..LANES {
+                let f = kernel.pair_factors(r2[l]);
+                for (n, got, expected) in [(1, lanes.d1[l], f.d1), (2, lanes.d2[l], f.d2), (3, lanes.d3[l], f.d3)] {
+                    let deviation = relative_deviation(got, expected);
+                    if !(deviation <= spec.rel_tol) {
+                        return Err(ConformanceFailure::Mismatch {
+                            kernel: kernel.name(),
+                            check: Check::PairFactorLanes,
+                            n,
+                            r: r2[l].sqrt(),
+                            got,
+                            expected,
+                            deviation,
+                            tol: spec.rel_tol,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 #[track_caller]

@@ -32,7 +32,8 @@ use super::special::{
     BOYS3_FIT_A_MAX, ERFCX_FIT_X_MAX, ERFCX_FIT_X_MIN, boys, boys_upward_is_stable, boys3_scaled, exp_neg, mul_add,
     x_erfcx_ge2,
 };
-use super::{INV_4PI, Kernel, PairFactors};
+use super::{INV_4PI, Kernel, PairFactorLanes, PairFactors, Singular};
+use crate::direct::LANES;
 use crate::error::FmmError;
 
 /// c = √(2/π)/(4π) = (2π)^{−3/2}: D_n = (−1)ⁿ c σ^{−(2n+1)} F_n(a).
@@ -174,6 +175,15 @@ impl Gaussian {
         }
     }
 
+    /// D_2 and D_1 from D_3 by the downward recurrence D_n = (k_n e^{−a} − r² D_{n+1})/(2n+1).
+    #[inline(always)]
+    fn pair_recurrence(&self, r2: f64, e: f64, d3: f64) -> PairFactors {
+        let [k1_over_3, k2_over_5, _] = self.k_over_odd;
+        let d2 = mul_add(-ONE_FIFTH * r2, d3, k2_over_5 * e);
+        let d1 = mul_add(-ONE_THIRD * r2, d2, k1_over_3 * e);
+        PairFactors { d1, d2, d3 }
+    }
+
     /// D_3 for a ≥ A_SWITCH in r-form, d_3 = r⁷D_3 = T(15 + 5ρ² + ρ⁴) − 15 d_0 with T = c ρ e^{−a},
     /// ρ² = 2a, and d_0 = (1 − e^{−a}erfcx(x))/(4π), x = √a = r/(√2σ), erfcx = u·g(u), u = 1/x:
     /// $$r^7D_3=\beta+\alpha\,g(u),\qquad\beta=T(15+10a+4a^2)-\tfrac{15}{4\pi},\quad
@@ -210,6 +220,10 @@ impl std::fmt::Debug for Gaussian {
 /// derivative the engine uses: the differences are erfc(ρ/√2) and ρ^(2n−1) e^{−ρ²/2} terms, and at
 /// ρ = 10 these are below 2e-23 and 1e-10·e^{−50} ≈ 2e-12 relative for n ≤ 23 (n ≤ 3: 2e-19).
 const SINGULAR_BEYOND_SIGMAS: f64 = 10.0;
+
+/// a = ρ²/2 at ρ = [`SINGULAR_BEYOND_SIGMAS`]: a chunk with every a ≥ A_SINGULAR takes the
+/// singular pair factors.
+const A_SINGULAR: f64 = 0.5 * SINGULAR_BEYOND_SIGMAS * SINGULAR_BEYOND_SIGMAS;
 
 impl Kernel for Gaussian {
     fn name(&self) -> &'static str {
@@ -284,13 +298,55 @@ impl Kernel for Gaussian {
         let a = r2 * self.half_inv_sigma2;
         // The e^{−a} terms are dropped beyond A_TAIL.
         let e = exp_neg(a, A_TAIL);
-        let [k1_over_3, k2_over_5, k3] = self.k_over_odd;
-        let d3_boys = k3 * e * boys3_scaled(a);
+        let d3_boys = self.k_over_odd[2] * e * boys3_scaled(a);
         let d3_r = self.d3_r_form(r2, a, e);
         let d3 = if a < A_SWITCH { d3_boys } else { d3_r };
-        let d2 = mul_add(-ONE_FIFTH * r2, d3, k2_over_5 * e);
-        let d1 = mul_add(-ONE_THIRD * r2, d2, k1_over_3 * e);
-        PairFactors { d1, d2, d3 }
+        self.pair_recurrence(r2, e, d3)
+    }
+
+    /// Per chunk, the one form all its lanes need: the Boys form when every a < A_SWITCH, the
+    /// r-form when every a ≥ A_SWITCH, the singular kernel when every separation is at least
+    /// [`SINGULAR_BEYOND_SIGMAS`] σ (there the two agree to round-off, module doc of
+    /// `singular_beyond`), and both forms with a per-lane select otherwise. Neighbouring sources
+    /// share a chunk, so most chunks take one form and skip the other's work.
+    #[inline(always)]
+    fn has_chunk_forms(&self) -> bool {
+        true
+    }
+
+    #[inline(always)]
+    fn pair_factor_lanes(&self, r2: &[f64; LANES]) -> PairFactorLanes {
+        let a: [f64; LANES] = std::array::from_fn(|l| r2[l] * self.half_inv_sigma2);
+        let lo = a.iter().fold(f64::INFINITY, |m, &v| m.min(v));
+        let hi = a.iter().fold(0.0f64, |m, &v| m.max(v));
+        let mut out = PairFactorLanes::default();
+        let mut put = |l: usize, f: PairFactors| {
+            out.d1[l] = f.d1;
+            out.d2[l] = f.d2;
+            out.d3[l] = f.d3;
+        };
+        if lo >= A_SINGULAR {
+            for l in 0..LANES {
+                put(l, Singular.pair_factors(r2[l]));
+            }
+        } else if hi < A_SWITCH {
+            for l in 0..LANES {
+                let e = exp_neg(a[l], A_TAIL);
+                let d3 = self.k_over_odd[2] * e * boys3_scaled(a[l]);
+                put(l, self.pair_recurrence(r2[l], e, d3));
+            }
+        } else if lo >= A_SWITCH {
+            for l in 0..LANES {
+                let e = exp_neg(a[l], A_TAIL);
+                let d3 = self.d3_r_form(r2[l], a[l], e);
+                put(l, self.pair_recurrence(r2[l], e, d3));
+            }
+        } else {
+            for l in 0..LANES {
+                put(l, self.pair_factors(r2[l]));
+            }
+        }
+        out
     }
 }
 
@@ -357,6 +413,34 @@ mod tests {
             }
         }
         assert!(worst.iter().all(|&w| w <= TOL), "{worst:?}");
+    }
+
+    #[test]
+    fn pair_factor_lanes_take_each_form_and_equal_per_lane() {
+        // Each pure form is the per-lane formula itself (the Boys or the r-form branch of the
+        // select), so those chunks agree bitwise; the singular form differs from the Gaussian's by
+        // the dropped terms, ≤ 2e-19 relative beyond 10σ (`SINGULAR_BEYOND_SIGMAS`), i.e. within
+        // rounding: 4 ulp covers the two different operation sequences.
+        let g = Gaussian::new(0.7).unwrap();
+        let s2 = 0.49;
+        let boys: [f64; LANES] = std::array::from_fn(|l| s2 * (0.05 + 0.9 * l as f64));
+        let r_form: [f64; LANES] = std::array::from_fn(|l| s2 * (8.0 + 11.0 * l as f64));
+        let singular: [f64; LANES] = std::array::from_fn(|l| s2 * (100.0 + 300.0 * l as f64));
+        let mixed: [f64; LANES] = std::array::from_fn(|l| s2 * [0.0, 3.0, 9.0, 150.0, 7.9, 8.1, 1e4, 0.5][l]);
+        for (name, r2, tol) in [
+            ("boys", boys, 0.0),
+            ("r-form", r_form, 0.0),
+            ("singular", singular, 4.0 * f64::EPSILON),
+            ("mixed", mixed, 0.0),
+        ] {
+            let lanes = g.pair_factor_lanes(&r2);
+            for l in 0..LANES {
+                let f = g.pair_factors(r2[l]);
+                for (got, want) in [(lanes.d1[l], f.d1), (lanes.d2[l], f.d2), (lanes.d3[l], f.d3)] {
+                    assert!(rel(got, want) <= tol, "{name} lane {l}: {got:e} vs {want:e}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -28,6 +28,7 @@ pub use algebraic::{RosenheadMoore, WinckelmansLeonard};
 pub use gaussian::Gaussian;
 pub use singular::Singular;
 
+use crate::direct::LANES;
 use crate::error::FmmError;
 
 /// The radial derivatives D_1, D_2, D_3 at one separation, as used by a pair interaction.
@@ -39,6 +40,17 @@ pub struct PairFactors {
     pub d2: f64,
     /// D_3(r) = ((1/r) d/dr)³ G.
     pub d3: f64,
+}
+
+/// D_1, D_2, D_3 at the [`LANES`] separations of one chunk of the pair loop (structure of arrays).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PairFactorLanes {
+    /// D_1 per lane.
+    pub d1: [f64; LANES],
+    /// D_2 per lane.
+    pub d2: [f64; LANES],
+    /// D_3 per lane.
+    pub d3: [f64; LANES],
 }
 
 /// A radial Green's function: the contract between a kernel and the FMM engine.
@@ -66,6 +78,32 @@ pub trait Kernel: Send + Sync {
 
     /// D_1, D_2, D_3 at `r2` = r² for the pair interaction (finite for every r2 ≥ 0).
     fn pair_factors(&self, r2: f64) -> PairFactors;
+
+    /// Whether the pair loop should call [`pair_factor_lanes`](Kernel::pair_factor_lanes) (true)
+    /// or [`pair_factors`](Kernel::pair_factors) lane by lane inside its own loop (false, the
+    /// default: one fused loop, measured fastest for branch-free kernels). Return true only
+    /// together with an override of `pair_factor_lanes`; it must be a constant.
+    #[inline(always)]
+    fn has_chunk_forms(&self) -> bool {
+        false
+    }
+
+    /// [`pair_factors`](Kernel::pair_factors) at the [`LANES`] separations of one chunk of the
+    /// pair loop. The default calls it lane by lane (and vectorises across the lanes). A kernel
+    /// whose formula has regions of different cost may override it to pick, for the whole chunk,
+    /// the one region its lanes share (a branch per chunk, not per lane); the result must equal
+    /// `pair_factors` lane by lane to its accuracy ([`conformance::check`] verifies it).
+    #[inline(always)]
+    fn pair_factor_lanes(&self, r2: &[f64; LANES]) -> PairFactorLanes {
+        let mut out = PairFactorLanes::default();
+        for l in 0..LANES {
+            let f = self.pair_factors(r2[l]);
+            out.d1[l] = f.d1;
+            out.d2[l] = f.d2;
+            out.d3[l] = f.d3;
+        }
+        out
+    }
 
     /// A distance beyond which this kernel equals the singular 1/(4πr) to double precision
     /// (D_0..D_{p+3} all within round-off), or `None` if there is none.
@@ -105,6 +143,14 @@ impl<K: Kernel + ?Sized> Kernel for &K {
     #[inline(always)]
     fn pair_factors(&self, r2: f64) -> PairFactors {
         (**self).pair_factors(r2)
+    }
+    #[inline(always)]
+    fn pair_factor_lanes(&self, r2: &[f64; LANES]) -> PairFactorLanes {
+        (**self).pair_factor_lanes(r2)
+    }
+    #[inline(always)]
+    fn has_chunk_forms(&self) -> bool {
+        (**self).has_chunk_forms()
     }
     fn scaled_radial_derivatives(&self, r2: f64, out: &mut [f64]) {
         (**self).scaled_radial_derivatives(r2, out)

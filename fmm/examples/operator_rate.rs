@@ -1,0 +1,64 @@
+//! Measures the M2L operator and the derivative tensor on one thread: nanoseconds per call and per
+//! kept (k, m) term, for each order, on random coefficients.
+//!
+//! `cargo run --release -p vortex-fmm --example operator_rate -- [calls]`
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use vortex_fmm::expansion::derivatives::{TensorScratch, scaled_derivative_tensor_into};
+use vortex_fmm::expansion::multi_index::n_coefficients;
+use vortex_fmm::expansion::operators::m2l;
+use vortex_fmm::expansion::{Coef, MultiIndexTable};
+use vortex_fmm::testing::SplitMix64;
+use vortex_fmm::{Gaussian, Singular};
+
+/// Number of (k, m) terms of a full M2L at order p: pairs of multi-indices with |k| + |m| ≤ p.
+fn m2l_terms(p: usize) -> usize {
+    (0..=p).map(|d| (d + 1) * (d + 2) / 2 * n_coefficients(p - d)).sum()
+}
+
+fn best_of<F: FnMut()>(calls: usize, mut f: F) -> f64 {
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let t = Instant::now();
+        for _ in 0..calls {
+            f();
+        }
+        best = best.min(t.elapsed().as_secs_f64() / calls as f64);
+    }
+    best
+}
+
+fn main() {
+    let calls: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(20_000);
+    let mut rng = SplitMix64::new(3);
+    let gaussian = Gaussian::new(0.4).expect("positive sigma");
+    println!("p  terms  m2l_ns  ns_per_term  tensor_singular_ns  tensor_gaussian_ns");
+    for p in [4usize, 6, 8, 10, 12, 14, 16] {
+        let table = MultiIndexTable::new(p);
+        let n = table.len();
+        let t: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+        let m: Vec<Coef> = (0..n).map(|_| std::array::from_fn(|_| rng.range(-1.0, 1.0))).collect();
+        let mut l = vec![[0.0; 4]; n];
+        let m2l_s = best_of(calls, || m2l(&table, black_box(&t), black_box(&m), black_box(&mut l)));
+        let mut scratch = TensorScratch::default();
+        let mut out = vec![0.0; n];
+        let r = [1.3, -0.7, 0.9];
+        let ts = best_of(calls, || {
+            scaled_derivative_tensor_into(&Singular, &table, black_box(r), 0.5, &mut scratch, &mut out)
+        });
+        let tg = best_of(calls, || {
+            scaled_derivative_tensor_into(&gaussian, &table, black_box(r), 0.5, &mut scratch, &mut out)
+        });
+        black_box(&l);
+        let terms = m2l_terms(p);
+        println!(
+            "{p:2} {terms:6} {:7.0} {:11.3} {:19.0} {:19.0}",
+            m2l_s * 1e9,
+            m2l_s * 1e9 / terms as f64,
+            ts * 1e9,
+            tg * 1e9
+        );
+    }
+}
