@@ -12,7 +12,7 @@ use crate::expansion::derivatives::TensorScratch;
 use crate::images::Images;
 use crate::kernel::{Kernel, Output};
 use crate::params::{FmmParams, Par};
-use crate::passes::{Downward, upward_subtree, upward_top_cell};
+use crate::passes::{Downward, Harmonic, fold_all_harmonic, upward_subtree, upward_top_cell};
 use crate::sources::{Field, Sources, Targets};
 use crate::tolerance::{Accuracy, ErrorEstimate, Problem, TuneConfig, Tuner};
 use crate::traversal::{Counts, Scene, TaskOutput};
@@ -378,6 +378,12 @@ impl<K: Kernel> Run<'_, K> {
         for id in (0..tree.cells.len() as u32).rev().filter(|&id| !in_task[id as usize]) {
             upward_top_cell(tree, table, id, inv_len, &mut ws.multipoles);
         }
+        ws.harmonic_multipoles.clear();
+        if self.kernel.singular_beyond().is_some() {
+            let nh = table.harmonic_len();
+            ws.harmonic_multipoles.resize(tree.cells.len() * nh, [0.0; 4]);
+            fold_all_harmonic(self.params.par, table, &ws.multipoles, &mut ws.harmonic_multipoles);
+        }
     }
 
     fn interactions(&mut self, table: &MultiIndexTable, output: Output, targets: Targets<'_>) -> Counts {
@@ -391,6 +397,10 @@ impl<K: Kernel> Run<'_, K> {
         ws.acc.resize(target_tree.perm.len(), PointField::default());
         ws.locals.clear();
         ws.locals.resize(target_tree.cells.len() * n, [0.0; 4]);
+        let harmonic = !ws.harmonic_multipoles.is_empty();
+        let nh = if harmonic { table.harmonic_len() } else { 0 };
+        ws.harmonic_locals.clear();
+        ws.harmonic_locals.resize(target_tree.cells.len() * nh, [0.0; 4]);
         if ws.source_tree.cells.is_empty() || target_tree.cells.is_empty() {
             return Counts::default();
         }
@@ -401,12 +411,14 @@ impl<K: Kernel> Run<'_, K> {
             targets: target_tree,
             soa: &ws.soa,
             multipoles: &ws.multipoles,
+            harmonic_multipoles: harmonic.then_some(&ws.harmonic_multipoles[..]),
             theta: self.params.theta,
             mode: PairMode::new(&ws.soa, output),
             length: ws.length,
         };
         let tasks = task_roots(target_tree, MIN_TASKS);
         let local_slices = carve(&mut ws.locals, n, target_tree, &tasks);
+        let mut harmonic_slices = carve(&mut ws.harmonic_locals, nh, target_tree, &tasks).into_iter();
         let mut outputs = Vec::with_capacity(tasks.len());
         let mut acc_rest: &mut [PointField] = &mut ws.acc;
         let mut consumed = 0;
@@ -418,11 +430,14 @@ impl<K: Kernel> Run<'_, K> {
             acc_rest = rest;
             consumed = cell.end as usize;
             let n_cells = (cell.subtree_end - root) as usize;
+            let harmonic_locals = harmonic_slices.next().map_or(Default::default(), |(_, h)| h);
             outputs.push(TaskOutput {
                 root,
                 first_target: cell.begin as usize,
                 locals,
                 has_local: vec![false; n_cells],
+                harmonic_locals,
+                has_harmonic: vec![false; if harmonic { n_cells } else { 0 }],
                 acc,
                 tensor: vec![0.0; n],
                 near: Vec::new(),
@@ -446,7 +461,17 @@ impl<K: Kernel> Run<'_, K> {
             let t1 = Instant::now();
             scene.near_field(&mut out);
             let t2 = Instant::now();
-            down.run(out.root, out.locals, &mut out.has_local, out.acc, out.first_target);
+            down.run(
+                out.root,
+                out.locals,
+                &mut out.has_local,
+                Harmonic {
+                    locals: out.harmonic_locals,
+                    present: &out.has_harmonic,
+                },
+                out.acc,
+                out.first_target,
+            );
             out.counts.t_far = (t1 - t0).as_secs_f64() + t2.elapsed().as_secs_f64();
             out.counts.t_near = (t2 - t1).as_secs_f64();
             out.counts

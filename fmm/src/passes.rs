@@ -8,8 +8,13 @@
 //! and Φ the scalar potential, u = ∇ × ψ − ∇Φ and ∂_j u_i = ε_ilm ∂_j∂_l ψ_m − ∂_i∂_j Φ.
 
 use crate::direct::{PointField, SourceSoa};
-use crate::expansion::operators::{ParticleStrength, PointDerivatives, l2l, l2p, m2m, p2m};
+use rayon::prelude::{IndexedParallelIterator, ParallelIterator, ParallelSlice, ParallelSliceMut};
+
+use crate::expansion::operators::{
+    ParticleStrength, PointDerivatives, add_harmonic_local, fold_harmonic, l2l, l2p, m2m, p2m,
+};
 use crate::expansion::{Coef, MultiIndexTable};
+use crate::params::Par;
 use crate::tree::Octree;
 
 /// Computes the multipoles of every cell of the subtree rooted at `root` into `m` (which starts at
@@ -84,6 +89,32 @@ fn strength(soa: &SourceSoa, j: usize, inv_len: f64) -> ParticleStrength {
     }
 }
 
+/// Folds every cell's multipole onto its harmonic coefficients (`operators::fold_harmonic`),
+/// (p + 1)² per cell into `out`, for the singular-tensor M2L.
+pub(crate) fn fold_all_harmonic(par: Par, table: &MultiIndexTable, multipoles: &[Coef], out: &mut [Coef]) {
+    let (n, nh) = (table.len(), table.harmonic_len());
+    let fold = |work: &mut Vec<Coef>, (m, h): (&[Coef], &mut [Coef])| fold_harmonic(table, m, work, h);
+    match par {
+        Par::Seq => {
+            let mut work = Vec::new();
+            multipoles
+                .chunks(n)
+                .zip(out.chunks_mut(nh))
+                .for_each(|pair| fold(&mut work, pair));
+        }
+        Par::Rayon => multipoles
+            .par_chunks(n)
+            .zip(out.par_chunks_mut(nh))
+            .for_each_init(Vec::new, fold),
+    }
+}
+
+/// The harmonic locals of one task subtree (from the singular-tensor M2L) and which cells have one.
+pub(crate) struct Harmonic<'a> {
+    pub locals: &'a [Coef],
+    pub present: &'a [bool],
+}
+
 /// Target-side context of one downward pass.
 pub(crate) struct Downward<'a> {
     pub tree: &'a Octree,
@@ -95,21 +126,29 @@ pub(crate) struct Downward<'a> {
 
 impl Downward<'_> {
     /// Pushes locals from parents to children (L2L) and evaluates them at the leaves' targets (L2P),
-    /// over the subtree rooted at `root`; `locals`, `has_local` start at `root`, `acc` at `first_target`.
+    /// over the subtree rooted at `root`; `locals`, `has_local` and `harmonic` start at `root`, `acc`
+    /// at `first_target`. A cell's harmonic local is completed and added to its local first.
     pub fn run(
         &self,
         root: u32,
         locals: &mut [Coef],
         has_local: &mut [bool],
+        harmonic: Harmonic<'_>,
         acc: &mut [PointField],
         first_target: usize,
     ) {
-        let n = self.table.len();
+        let (n, nh) = (self.table.len(), self.table.harmonic_len());
         let end = self.tree.cells[root as usize].subtree_end;
         let mut mono = vec![0.0; n];
         let mut parent = vec![[0.0; 4]; n];
+        let mut work = Vec::new();
         for id in root..end {
             let local = (id - root) as usize;
+            if harmonic.present.get(local).copied().unwrap_or(false) {
+                let lh = &harmonic.locals[local * nh..(local + 1) * nh];
+                add_harmonic_local(self.table, lh, &mut work, &mut locals[local * n..(local + 1) * n]);
+                has_local[local] = true;
+            }
             if !has_local[local] {
                 continue;
             }

@@ -136,6 +136,8 @@ struct Counts {
     leaf: usize,
     /// M2L translations by bin of l = ln θ / ln ρ (each translates at the order of its bin).
     m2l: [f64; L_BINS],
+    /// Those of them with the singular tensor, which run on harmonic coefficients.
+    m2l_harmonic: [f64; L_BINS],
     pairs: f64,
     cells: f64,
 }
@@ -146,11 +148,12 @@ impl Counts {
     fn m2l_work(&self, order: usize) -> (f64, f64) {
         self.m2l
             .iter()
+            .zip(&self.m2l_harmonic)
             .enumerate()
-            .fold((0.0, 0.0), |(terms, tensor), (i, &n)| {
+            .fold((0.0, 0.0), |(terms, tensor), (i, (&n, &nh))| {
                 let q = order_for_log_ratio(order, (i + 1) as f64 / L_BINS as f64);
                 (
-                    terms + n * m2l_term_count(q) as f64,
+                    terms + (n - nh) * m2l_term_count(q) as f64 + nh * harmonic_m2l_term_count(q) as f64,
                     tensor + n * (n_coefficients(q) * (q + 1)) as f64,
                 )
             })
@@ -469,6 +472,7 @@ impl Tuner {
                     tgt: &tgt,
                     theta,
                     leaf,
+                    singular_beyond: kernel.singular_beyond(),
                 };
                 let per_task: Vec<WalkCounts> = match self.config.par {
                     Par::Seq => roots.iter().map(|&r| walk.counted(r)).collect(),
@@ -481,6 +485,7 @@ impl Tuner {
                     theta,
                     leaf,
                     m2l: total.m2l,
+                    m2l_harmonic: total.m2l_harmonic,
                     pairs: total.pairs,
                     cells,
                 });
@@ -513,6 +518,14 @@ fn m2l_term_count(p: usize) -> usize {
     (1..=6).fold(1usize, |acc, i| acc * (p + i) / i)
 }
 
+/// Terms of the harmonic M2L at order p (`operators::m2l_harmonic_to_order`): pairs of harmonic
+/// indices (2d + 1 of degree d) with |a| + |b| ≤ p.
+fn harmonic_m2l_term_count(p: usize) -> usize {
+    (0..=p)
+        .map(|da| (0..=p - da).map(|db| (2 * da + 1) * (2 * db + 1)).sum::<usize>())
+        .sum()
+}
+
 /// Whether `c` counts the candidate `params` (θ values come from the same constant table).
 fn same_candidate(c: &Counts, params: &FmmParams) -> bool {
     c.leaf == params.leaf_size && (c.theta - params.theta).abs() < 1e-12
@@ -537,23 +550,31 @@ struct DryWalk<'a> {
     tgt: &'a Octree,
     theta: f64,
     leaf: usize,
+    /// [`Kernel::singular_beyond`]: M2L of cells at least this far apart are harmonic.
+    singular_beyond: Option<f64>,
 }
 
 /// What a dry walk counts: M2L translations by bin of ln θ / ln ρ, and P2P pairs.
 #[derive(Clone, Copy, Debug)]
 struct WalkCounts {
     m2l: [f64; L_BINS],
+    m2l_harmonic: [f64; L_BINS],
     pairs: f64,
 }
 
 impl WalkCounts {
     const ZERO: Self = Self {
         m2l: [0.0; L_BINS],
+        m2l_harmonic: [0.0; L_BINS],
         pairs: 0.0,
     };
 
     fn add(mut self, other: &Self) -> Self {
         self.m2l.iter_mut().zip(&other.m2l).for_each(|(a, b)| *a += b);
+        self.m2l_harmonic
+            .iter_mut()
+            .zip(&other.m2l_harmonic)
+            .for_each(|(a, b)| *a += b);
         self.pairs += other.pairs;
         self
     }
@@ -570,6 +591,10 @@ impl DryWalk<'_> {
             let l = pair_log_ratio(self.theta, reach / d2.sqrt());
             let bin = ((l * L_BINS as f64) as usize).min(L_BINS - 1);
             out.m2l[bin] += 1.0;
+            let dist = d2.sqrt();
+            if self.singular_beyond.is_some_and(|far| dist - reach >= far) {
+                out.m2l_harmonic[bin] += 1.0;
+            }
         } else if leaf_a && leaf_b {
             out.pairs += (ca.len() * cb.len()) as f64;
         } else if leaf_b || (!leaf_a && ca.radius >= cb.radius) {
@@ -694,6 +719,18 @@ mod tests {
                 .sum();
             assert_eq!(m2l_term_count(p), brute, "p = {p}");
         }
+    }
+
+    #[test]
+    fn harmonic_term_count_is_what_the_harmonic_m2l_does() {
+        for p in 0..=12 {
+            let table = MultiIndexTable::new(p);
+            let done: usize = (0..table.harmonic_len()).map(|a| table.harmonic_sums(a).len()).sum();
+            assert_eq!(harmonic_m2l_term_count(p), done, "p = {p}");
+        }
+        // Σ_s (s + 1)(2s² + 4s + 3)/3 by hand: 1365 at p = 8 (3003 full), 9640 at p = 14 (38760).
+        assert_eq!(harmonic_m2l_term_count(8), 1365);
+        assert_eq!(harmonic_m2l_term_count(14), 9640);
     }
 
     #[test]

@@ -9,7 +9,10 @@
 //!
 //! M2L uses the singular kernel's tensor when every particle pair of the two cells is farther apart
 //! than [`Kernel::singular_beyond`] (there the kernels agree to round-off and the singular series
-//! converges faster), and the kernel's own tensor otherwise.
+//! converges faster), and the kernel's own tensor otherwise. The singular tensor is harmonic, so
+//! that M2L runs on the multipole folded onto its (p + 1)² coefficients with k_x ≤ 1 and fills a
+//! harmonic local, completed by the Laplace relation in the downward pass
+//! (`operators::m2l_harmonic_to_order`: 2.2× fewer terms at order 8, 4× at 14).
 //!
 //! **Order per pair.** A singular-kernel M2L truncated at |k| + |m| ≤ q errs by about ρ^(q+1−s)
 //! relative, ρ = (r_A + r_B)/d < θ, with s ≤ 2 orders lost to the gradient and to dipole sources.
@@ -28,7 +31,7 @@
 
 use crate::direct::{PairMode, PointField, SourceSoa, p2p};
 use crate::expansion::derivatives::{TensorScratch, scaled_derivative_tensor_to_order_into};
-use crate::expansion::operators::m2l_to_order;
+use crate::expansion::operators::{m2l_harmonic_to_order, m2l_to_order};
 use crate::expansion::{Coef, MultiIndexTable};
 use crate::kernel::{Kernel, Singular};
 use crate::tree::Octree;
@@ -41,6 +44,9 @@ pub(crate) struct Scene<'a, K: Kernel> {
     pub targets: &'a Octree,
     pub soa: &'a SourceSoa,
     pub multipoles: &'a [Coef],
+    /// The multipoles folded onto their harmonic coefficients, when the kernel has a singular far
+    /// field: the singular-tensor M2L then runs on those (`operators::m2l_harmonic_to_order`).
+    pub harmonic_multipoles: Option<&'a [Coef]>,
     pub theta: f64,
     pub mode: PairMode,
     /// The expansions' length unit ℓ.
@@ -66,6 +72,9 @@ pub(crate) struct TaskOutput<'a> {
     pub first_target: usize,
     pub locals: &'a mut [Coef],
     pub has_local: Vec<bool>,
+    /// Harmonic locals ((p + 1)² per cell) of the singular-tensor M2L, and which cells have one.
+    pub harmonic_locals: &'a mut [Coef],
+    pub has_harmonic: Vec<bool>,
     pub acc: &'a mut [PointField],
     pub tensor: Vec<f64>,
     /// Near-field leaf pairs (target leaf, source leaf) found by the traversal, done afterwards.
@@ -130,14 +139,29 @@ impl<K: Kernel> Scene<'_, K> {
                 &mut out.tensor,
             );
         }
-        m2l_to_order(
-            self.table,
-            order,
-            &out.tensor,
-            &self.multipoles[lb * n..(lb + 1) * n],
-            &mut out.locals[la * n..(la + 1) * n],
-        );
-        out.has_local[la] = true;
+        match self.harmonic_multipoles {
+            Some(folded) if singular => {
+                let nh = self.table.harmonic_len();
+                m2l_harmonic_to_order(
+                    self.table,
+                    order,
+                    &out.tensor,
+                    &folded[lb * nh..(lb + 1) * nh],
+                    &mut out.harmonic_locals[la * nh..(la + 1) * nh],
+                );
+                out.has_harmonic[la] = true;
+            }
+            _ => {
+                m2l_to_order(
+                    self.table,
+                    order,
+                    &out.tensor,
+                    &self.multipoles[lb * n..(lb + 1) * n],
+                    &mut out.locals[la * n..(la + 1) * n],
+                );
+                out.has_local[la] = true;
+            }
+        }
         out.counts.m2l += 1;
     }
 

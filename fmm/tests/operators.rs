@@ -7,7 +7,10 @@ mod common;
 use common::{EPS, points_in_ball, rng, scalars, vectors};
 use rand::Rng;
 use vortex_fmm::expansion::derivatives::{TensorScratch, derivative_tensor_into};
-use vortex_fmm::expansion::operators::{ParticleStrength, PointDerivatives, l2l, l2p, m2l, m2m, p2m};
+use vortex_fmm::expansion::operators::{
+    ParticleStrength, PointDerivatives, add_harmonic_local, fold_harmonic, l2l, l2p, m2l, m2l_harmonic_to_order,
+    m2l_to_order, m2m, p2m,
+};
 use vortex_fmm::expansion::{Coef, MultiIndexTable, N_CHANNELS};
 use vortex_fmm::testing::rel_l2_vec;
 use vortex_fmm::{Gaussian, Kernel, MAX_ORDER, Output, Par, Singular, Sources, Targets, Vec3, direct};
@@ -82,9 +85,12 @@ fn assert_round_off(table: &MultiIndexTable, a: &[Coef], b: &[Coef], scale: &[Co
             let err = (a[k][c] - b[k][c]).abs();
             assert!(
                 err <= tol * scale[k][c],
-                "p={} k={:?} c={c}: {err:e}",
+                "p={} k={:?} c={c}: {err:e} ({:e} vs {:e}, scale {:e})",
                 table.order(),
-                table.multi_index(k)
+                table.multi_index(k),
+                a[k][c],
+                b[k][c],
+                scale[k][c]
             );
         }
     }
@@ -127,6 +133,59 @@ fn degree_norms(table: &MultiIndexTable, deg: usize, a: &[Coef], b: &[Coef]) -> 
         }
     }
     (num.sqrt(), den.sqrt())
+}
+
+/// The harmonic M2L (multipole folded onto k_x ≤ 1, translated, local completed by the Laplace
+/// relation) is the full M2L of the singular kernel rearranged exactly, so the fields the two
+/// locals give (first and second derivatives at a point of the target cell, what L2P uses) agree
+/// to round-off for every order and every truncation q ≤ p. The rearrangement relies on
+/// T\[k\] = −T\[k − 2e_x + 2e_y\] − T\[k − 2e_x + 2e_z\], which the computed tensor obeys only to its
+/// own round-off, amplified by the 2^(p/2) unit weights of the fold; the measured worst
+/// discrepancy is 1.5e-15 of the largest derivative (p ≤ 20), so 1e-13 leaves a wide margin and a
+/// wrong index or sign (an O(1) error) fails it.
+#[test]
+fn harmonic_m2l_equals_the_full_m2l_for_the_singular_kernel() {
+    let centre_s = Vec3::new(0.1, -0.2, 0.05);
+    let centre_t = Vec3::new(2.3, 1.1, -1.7);
+    let cl = cluster(31, 40, centre_s, 0.6);
+    let y = [0.3, -0.25, 0.4];
+    for p in [0usize, 1, 2, 3, 6, 11, 16, MAX_ORDER] {
+        let table = MultiIndexTable::new(p);
+        let m = multipole(&table, &cl, centre_s, false);
+        let mut t = vec![0.0; table.len()];
+        derivative_tensor_into(
+            &Singular,
+            &table,
+            arr(centre_t - centre_s),
+            &mut TensorScratch::default(),
+            &mut t,
+        );
+        let mut work = Vec::new();
+        let mut mh = vec![[0.0; N_CHANNELS]; table.harmonic_len()];
+        fold_harmonic(&table, &m, &mut work, &mut mh);
+        for q in [0, p / 2, p] {
+            let mut full = vec![[0.0; N_CHANNELS]; table.len()];
+            m2l_to_order(&table, q, &t, &m, &mut full);
+            let mut lh = vec![[0.0; N_CHANNELS]; table.harmonic_len()];
+            m2l_harmonic_to_order(&table, q, &t, &mh, &mut lh);
+            let mut harmonic = vec![[0.0; N_CHANNELS]; table.len()];
+            add_harmonic_local(&table, &lh, &mut work, &mut harmonic);
+            // The completed local's entries of degree > q are zero, as in the truncated M2L.
+            for (k, v) in harmonic.iter().enumerate() {
+                if table.degree(k) > q {
+                    assert!(v.iter().all(|&x| x == 0.0), "p={p} q={q} k={:?}", table.multi_index(k));
+                }
+            }
+            let a = flatten(&eval_local(&table, &full, y));
+            let b = flatten(&eval_local(&table, &harmonic, y));
+            let largest = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for (i, (u, v)) in a.iter().zip(&b).enumerate() {
+                let diff = (u - v).abs();
+                let dev = if diff > 0.0 { diff / largest } else { 0.0 };
+                assert!(dev <= 1e-13, "p={p} q={q} entry {i}: {u:e} vs {v:e}");
+            }
+        }
+    }
 }
 
 #[test]

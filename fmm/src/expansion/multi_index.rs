@@ -75,6 +75,16 @@ pub struct MultiIndexTable {
     /// Flattened idx(a + b): for each a, the b's with |b| ≤ p − |a| (a prefix), starting at `sum_offset[a]`.
     sum_idx: Vec<u32>,
     sum_offset: Vec<usize>,
+    /// The harmonic subset: indices with k_x ≤ 1, in graded order ((d + 1)² of degree ≤ d).
+    harmonic: Vec<u32>,
+    /// For each harmonic a (by position): idx(a + b) for the harmonic b with |b| ≤ p − |a| (a
+    /// prefix of the harmonic list), flattened, starting at `harmonic_sum_offset[a]`.
+    harmonic_sum_idx: Vec<u32>,
+    harmonic_sum_offset: Vec<usize>,
+    /// (k, idx(k − 2e_x + 2e_y), idx(k − 2e_x + 2e_z)) for every k with k_x ≥ 2, in order of
+    /// decreasing k_x: the fold of a multipole onto the harmonic subset (and, reversed, the
+    /// completion of a harmonic local).
+    trace_steps: Vec<[u32; 3]>,
 }
 
 impl MultiIndexTable {
@@ -158,6 +168,36 @@ impl MultiIndexTable {
                 ]));
             }
         }
+        let harmonic: Vec<u32> = (0..n as u32).filter(|&i| indices[i as usize][0] <= 1).collect();
+        let harmonic_degree = |i: usize| {
+            let k = indices[harmonic[i] as usize];
+            (k[0] + k[1] + k[2]) as usize
+        };
+        let mut harmonic_sum_idx = Vec::new();
+        let mut harmonic_sum_offset = Vec::with_capacity(harmonic.len());
+        for (i, &a) in harmonic.iter().enumerate() {
+            harmonic_sum_offset.push(harmonic_sum_idx.len());
+            let a = indices[a as usize];
+            let keep = (p - harmonic_degree(i) + 1).pow(2);
+            for &b in &harmonic[..keep] {
+                let b = indices[b as usize];
+                harmonic_sum_idx.push(lookup([
+                    (a[0] + b[0]) as usize,
+                    (a[1] + b[1]) as usize,
+                    (a[2] + b[2]) as usize,
+                ]));
+            }
+        }
+        let mut trace_steps: Vec<[u32; 3]> = (0..n)
+            .filter(|&i| indices[i][0] >= 2)
+            .map(|i| {
+                let k = indices[i].map(usize::from);
+                let y = lookup([k[0] - 2, k[1] + 2, k[2]]);
+                let z = lookup([k[0] - 2, k[1], k[2] + 2]);
+                [i as u32, y, z]
+            })
+            .collect();
+        trace_steps.sort_by_key(|t| (std::cmp::Reverse(indices[t[0] as usize][0]), t[0]));
         Self {
             order: p,
             indices,
@@ -172,7 +212,39 @@ impl MultiIndexTable {
             up,
             sum_idx,
             sum_offset,
+            harmonic,
+            harmonic_sum_idx,
+            harmonic_sum_offset,
+            trace_steps,
         }
+    }
+
+    /// Number of harmonic coefficients (k_x ≤ 1) of degree ≤ p: (p + 1)².
+    pub fn harmonic_len(&self) -> usize {
+        self.harmonic.len()
+    }
+
+    /// The full index of each harmonic coefficient, in graded order.
+    pub fn harmonic_indices(&self) -> &[u32] {
+        &self.harmonic
+    }
+
+    /// For harmonic position `a`: idx(a + b) (full) for the harmonic b with |b| ≤ p − |a|, in
+    /// harmonic order of b.
+    #[inline]
+    pub fn harmonic_sums(&self, a: usize) -> &[u32] {
+        let start = self.harmonic_sum_offset[a];
+        let end = self
+            .harmonic_sum_offset
+            .get(a + 1)
+            .copied()
+            .unwrap_or(self.harmonic_sum_idx.len());
+        &self.harmonic_sum_idx[start..end]
+    }
+
+    /// (k, idx(k − 2e_x + 2e_y), idx(k − 2e_x + 2e_z)) for k_x ≥ 2, by decreasing k_x.
+    pub fn trace_steps(&self) -> &[[u32; 3]] {
+        &self.trace_steps
     }
 
     /// The order p.

@@ -90,6 +90,67 @@ pub fn m2l_to_order(table: &MultiIndexTable, order: usize, t: &[f64], m: &[Coef]
     }
 }
 
+/// Folds the multipole `m` onto the harmonic coefficients (k_x ≤ 1), for M2L with a harmonic
+/// kernel (∇²G = 0 away from 0, the singular kernel): there
+/// ∂^(k) G = −∂^(k − 2e_x + 2e_y) G − ∂^(k − 2e_x + 2e_z) G for k_x ≥ 2, so each M̃_k with
+/// k_x ≥ 2 can be moved, with a minus sign, onto those two indices of the same degree, repeatedly,
+/// until only k_x ≤ 1 carry weight: Σ_b T\[a+b\] M̃\[b\] = Σ_{b_x ≤ 1} T\[a+b\] M̃'\[b\] exactly,
+/// for every a and every truncation by degree. Writes the (p + 1)² entries of M̃' to `out`;
+/// `work` is scratch.
+pub fn fold_harmonic(table: &MultiIndexTable, m: &[Coef], work: &mut Vec<Coef>, out: &mut [Coef]) {
+    work.clear();
+    work.extend_from_slice(&m[..table.len()]);
+    for &[k, y, z] in table.trace_steps() {
+        let v = work[k as usize];
+        for c in 0..N_CHANNELS {
+            work[y as usize][c] -= v[c];
+            work[z as usize][c] -= v[c];
+        }
+    }
+    for (o, &i) in out.iter_mut().zip(table.harmonic_indices()) {
+        *o = work[i as usize];
+    }
+}
+
+/// M2L for a harmonic kernel on harmonic coefficients, truncated at |a| + |b| ≤ `order` ≤ p:
+/// L̃'\[a\] += Σ_{b_x ≤ 1} T\[a+b\] M̃'\[b\] for the a with a_x ≤ 1, `mh` from [`fold_harmonic`].
+/// The local's other coefficients follow from the same Laplace relation ([`add_harmonic_local`]).
+/// It does Σ_{|a|+|b| ≤ q} (2|a|+1)(2|b|+1) terms instead of C(q + 6, 6): 2.2× fewer at q = 8,
+/// 4.0× at q = 14.
+#[inline]
+pub fn m2l_harmonic_to_order(table: &MultiIndexTable, order: usize, t: &[f64], mh: &[Coef], lh: &mut [Coef]) {
+    let order = order.min(table.order());
+    for degree in 0..=order {
+        let keep = (order - degree + 1).pow(2);
+        for a in degree * degree..(degree + 1) * (degree + 1) {
+            let acc = dot_gather(t, &table.harmonic_sums(a)[..keep], &mh[..keep]);
+            for c in 0..N_CHANNELS {
+                lh[a][c] += acc[c];
+            }
+        }
+    }
+}
+
+/// Completes a harmonic local `lh` (the a with a_x ≤ 1) by L̃\[a\] = −L̃\[a − 2e_x + 2e_y\] −
+/// L̃\[a − 2e_x + 2e_z\] (in order of increasing a_x) and adds it to the full local `l`; `work`
+/// is scratch.
+pub fn add_harmonic_local(table: &MultiIndexTable, lh: &[Coef], work: &mut Vec<Coef>, l: &mut [Coef]) {
+    work.clear();
+    work.resize(table.len(), [0.0; N_CHANNELS]);
+    for (&i, v) in table.harmonic_indices().iter().zip(lh) {
+        work[i as usize] = *v;
+    }
+    for &[k, y, z] in table.trace_steps().iter().rev() {
+        let (vy, vz) = (work[y as usize], work[z as usize]);
+        work[k as usize] = std::array::from_fn(|c| -(vy[c] + vz[c]));
+    }
+    for (a, w) in l.iter_mut().zip(work.iter()) {
+        for c in 0..N_CHANNELS {
+            a[c] += w[c];
+        }
+    }
+}
+
 /// Adds the parent local `parent` (about c_parent) re-expanded about c_child to `child`.
 ///
 /// L̃_child\[a\] += Σ_b L̃_parent\[a + b\] · w\[b\], w\[b\] = (c_child − c_parent)^b / b!.
