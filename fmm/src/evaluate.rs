@@ -12,10 +12,10 @@ use crate::expansion::derivatives::TensorScratch;
 use crate::images::Images;
 use crate::kernel::{Kernel, Output};
 use crate::params::{FmmParams, Par};
-use crate::passes::{Downward, Harmonic, fold_all_harmonic, upward_subtree, upward_top_cell};
+use crate::passes::{Downward, fold_all_harmonic, upward_subtree, upward_top_cell};
 use crate::sources::{Field, Sources, Targets};
 use crate::tolerance::{Accuracy, ErrorEstimate, Problem, TuneConfig, Tuner};
-use crate::traversal::{Counts, Scene, TaskOutput};
+use crate::traversal::{Counts, HarmonicLocals, Scene, TaskOutput};
 use crate::tree::{Octree, TreeLimits, task_roots};
 use crate::workspace::Workspace;
 
@@ -398,9 +398,6 @@ impl<K: Kernel> Run<'_, K> {
         ws.locals.clear();
         ws.locals.resize(target_tree.cells.len() * n, [0.0; 4]);
         let harmonic = !ws.harmonic_multipoles.is_empty();
-        let nh = if harmonic { table.harmonic_len() } else { 0 };
-        ws.harmonic_locals.clear();
-        ws.harmonic_locals.resize(target_tree.cells.len() * nh, [0.0; 4]);
         if ws.source_tree.cells.is_empty() || target_tree.cells.is_empty() {
             return Counts::default();
         }
@@ -418,7 +415,6 @@ impl<K: Kernel> Run<'_, K> {
         };
         let tasks = task_roots(target_tree, MIN_TASKS);
         let local_slices = carve(&mut ws.locals, n, target_tree, &tasks);
-        let mut harmonic_slices = carve(&mut ws.harmonic_locals, nh, target_tree, &tasks).into_iter();
         let mut outputs = Vec::with_capacity(tasks.len());
         let mut acc_rest: &mut [PointField] = &mut ws.acc;
         let mut consumed = 0;
@@ -430,14 +426,12 @@ impl<K: Kernel> Run<'_, K> {
             acc_rest = rest;
             consumed = cell.end as usize;
             let n_cells = (cell.subtree_end - root) as usize;
-            let harmonic_locals = harmonic_slices.next().map_or(Default::default(), |(_, h)| h);
             outputs.push(TaskOutput {
                 root,
                 first_target: cell.begin as usize,
                 locals,
                 has_local: vec![false; n_cells],
-                harmonic_locals,
-                has_harmonic: vec![false; if harmonic { n_cells } else { 0 }],
+                harmonic: HarmonicLocals::new(if harmonic { n_cells } else { 0 }),
                 acc,
                 tensor: vec![0.0; n],
                 near: Vec::new(),
@@ -465,10 +459,7 @@ impl<K: Kernel> Run<'_, K> {
                 out.root,
                 out.locals,
                 &mut out.has_local,
-                Harmonic {
-                    locals: out.harmonic_locals,
-                    present: &out.has_harmonic,
-                },
+                &out.harmonic,
                 out.acc,
                 out.first_target,
             );

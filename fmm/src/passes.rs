@@ -15,6 +15,7 @@ use crate::expansion::operators::{
 };
 use crate::expansion::{Coef, MultiIndexTable};
 use crate::params::Par;
+use crate::traversal::HarmonicLocals;
 use crate::tree::Octree;
 
 /// Computes the multipoles of every cell of the subtree rooted at `root` into `m` (which starts at
@@ -109,12 +110,6 @@ pub(crate) fn fold_all_harmonic(par: Par, table: &MultiIndexTable, multipoles: &
     }
 }
 
-/// The harmonic locals of one task subtree (from the singular-tensor M2L) and which cells have one.
-pub(crate) struct Harmonic<'a> {
-    pub locals: &'a [Coef],
-    pub present: &'a [bool],
-}
-
 /// Target-side context of one downward pass.
 pub(crate) struct Downward<'a> {
     pub tree: &'a Octree,
@@ -133,7 +128,7 @@ impl Downward<'_> {
         root: u32,
         locals: &mut [Coef],
         has_local: &mut [bool],
-        harmonic: Harmonic<'_>,
+        harmonic: &HarmonicLocals,
         acc: &mut [PointField],
         first_target: usize,
     ) {
@@ -144,8 +139,7 @@ impl Downward<'_> {
         let mut work = Vec::new();
         for id in root..end {
             let local = (id - root) as usize;
-            if harmonic.present.get(local).copied().unwrap_or(false) {
-                let lh = &harmonic.locals[local * nh..(local + 1) * nh];
+            if let Some(lh) = harmonic.get(local, nh) {
                 add_harmonic_local(self.table, lh, &mut work, &mut locals[local * n..(local + 1) * n]);
                 has_local[local] = true;
             }

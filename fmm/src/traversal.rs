@@ -64,6 +64,41 @@ pub(crate) struct Counts {
     pub t_near: f64,
 }
 
+/// The harmonic locals ((p + 1)² coefficients) of a task's cells, kept only for the cells that
+/// receive a singular-tensor M2L: a pool with one slot per such cell.
+#[derive(Debug, Default)]
+pub(crate) struct HarmonicLocals {
+    /// Slot of each cell of the subtree (from its root), or `u32::MAX` for none.
+    slot: Vec<u32>,
+    pool: Vec<Coef>,
+}
+
+impl HarmonicLocals {
+    /// Room for a subtree of `n_cells` cells (0 when the kernel has no singular far field).
+    pub fn new(n_cells: usize) -> Self {
+        Self {
+            slot: vec![u32::MAX; n_cells],
+            pool: Vec::new(),
+        }
+    }
+
+    /// The harmonic local of cell `local`, created (zero) on first use.
+    fn slot_mut(&mut self, local: usize, nh: usize) -> &mut [Coef] {
+        if self.slot[local] == u32::MAX {
+            self.slot[local] = (self.pool.len() / nh) as u32;
+            self.pool.resize(self.pool.len() + nh, [0.0; 4]);
+        }
+        let s = self.slot[local] as usize;
+        &mut self.pool[s * nh..(s + 1) * nh]
+    }
+
+    /// The harmonic local of cell `local`, if it has one.
+    pub fn get(&self, local: usize, nh: usize) -> Option<&[Coef]> {
+        let s = *self.slot.get(local)?;
+        (s != u32::MAX).then(|| &self.pool[s as usize * nh..(s as usize + 1) * nh])
+    }
+}
+
 /// What a task writes: its subtree's locals and its targets' fields, and scratch.
 pub(crate) struct TaskOutput<'a> {
     /// Id of the subtree root; `locals` starts at this cell.
@@ -72,9 +107,8 @@ pub(crate) struct TaskOutput<'a> {
     pub first_target: usize,
     pub locals: &'a mut [Coef],
     pub has_local: Vec<bool>,
-    /// Harmonic locals ((p + 1)² per cell) of the singular-tensor M2L, and which cells have one.
-    pub harmonic_locals: &'a mut [Coef],
-    pub has_harmonic: Vec<bool>,
+    /// Harmonic locals of the singular-tensor M2L, for the cells that receive one.
+    pub harmonic: HarmonicLocals,
     pub acc: &'a mut [PointField],
     pub tensor: Vec<f64>,
     /// Near-field leaf pairs (target leaf, source leaf) found by the traversal, done afterwards.
@@ -147,9 +181,8 @@ impl<K: Kernel> Scene<'_, K> {
                     order,
                     &out.tensor,
                     &folded[lb * nh..(lb + 1) * nh],
-                    &mut out.harmonic_locals[la * nh..(la + 1) * nh],
+                    out.harmonic.slot_mut(la, nh),
                 );
-                out.has_harmonic[la] = true;
             }
             _ => {
                 m2l_to_order(

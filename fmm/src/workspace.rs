@@ -27,8 +27,6 @@ pub struct Workspace {
     /// Multipoles folded onto the harmonic coefficients, (p + 1)² per source cell (kernels with a
     /// singular far field only).
     pub(crate) harmonic_multipoles: Vec<Coef>,
-    /// Harmonic locals of the singular-tensor M2L, (p + 1)² per target cell.
-    pub(crate) harmonic_locals: Vec<Coef>,
     /// Field accumulated at the targets, in target-tree order.
     pub(crate) acc: Vec<PointField>,
     /// Length unit ℓ of the expansions (the tree size).
@@ -55,11 +53,7 @@ impl Workspace {
     /// Bytes held by the large buffers (a lower bound of the memory footprint).
     pub fn bytes(&self) -> usize {
         let coef = std::mem::size_of::<Coef>();
-        (self.multipoles.capacity()
-            + self.locals.capacity()
-            + self.harmonic_multipoles.capacity()
-            + self.harmonic_locals.capacity())
-            * coef
+        (self.multipoles.capacity() + self.locals.capacity() + self.harmonic_multipoles.capacity()) * coef
             + self.acc.capacity() * std::mem::size_of::<PointField>()
             + (self.source_tree.cells.capacity() + self.target_tree.cells.capacity())
                 * std::mem::size_of::<crate::tree::Cell>()
