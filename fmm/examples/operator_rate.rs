@@ -1,5 +1,5 @@
-//! Measures the M2L operator and the derivative tensor on one thread: nanoseconds per call and per
-//! kept (k, m) term, for each order, on random coefficients.
+//! Measures the M2L operator (full and harmonic) and the derivative tensor on one thread:
+//! nanoseconds per call and per kept (k, m) term, for each order, on random coefficients.
 //!
 //! `cargo run --release -p vortex-fmm --example operator_rate -- [calls]`
 
@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use vortex_fmm::expansion::derivatives::{TensorScratch, scaled_derivative_tensor_into};
 use vortex_fmm::expansion::multi_index::n_coefficients;
-use vortex_fmm::expansion::operators::m2l;
+use vortex_fmm::expansion::operators::{fold_harmonic, m2l, m2l_harmonic_to_order};
 use vortex_fmm::expansion::{Coef, MultiIndexTable};
 use vortex_fmm::testing::SplitMix64;
 use vortex_fmm::{Gaussian, Singular};
@@ -34,7 +34,7 @@ fn main() {
     let calls: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(20_000);
     let mut rng = SplitMix64::new(3);
     let gaussian = Gaussian::new(0.4).expect("positive sigma");
-    println!("p  terms  m2l_ns  ns_per_term  tensor_singular_ns  tensor_gaussian_ns");
+    println!("p  terms  m2l_ns  ns_per_term  harmonic_terms  harmonic_m2l_ns  tensor_singular_ns  tensor_gaussian_ns");
     for p in [4usize, 6, 8, 10, 12, 14, 16] {
         let table = MultiIndexTable::new(p);
         let n = table.len();
@@ -42,6 +42,13 @@ fn main() {
         let m: Vec<Coef> = (0..n).map(|_| std::array::from_fn(|_| rng.range(-1.0, 1.0))).collect();
         let mut l = vec![[0.0; 4]; n];
         let m2l_s = best_of(calls, || m2l(&table, black_box(&t), black_box(&m), black_box(&mut l)));
+        let mut mh = vec![[0.0; 4]; table.harmonic_len()];
+        fold_harmonic(&table, &m, &mut Vec::new(), &mut mh);
+        let mut lh = vec![[0.0; 4]; table.harmonic_len()];
+        let harmonic_s = best_of(calls, || {
+            m2l_harmonic_to_order(&table, p, black_box(&t), black_box(&mh), black_box(&mut lh))
+        });
+        let harmonic_terms: usize = (0..table.harmonic_len()).map(|a| table.harmonic_sums(a).len()).sum();
         let mut scratch = TensorScratch::default();
         let mut out = vec![0.0; n];
         let r = [1.3, -0.7, 0.9];
@@ -54,9 +61,10 @@ fn main() {
         black_box(&l);
         let terms = m2l_terms(p);
         println!(
-            "{p:2} {terms:6} {:7.0} {:11.3} {:19.0} {:19.0}",
+            "{p:2} {terms:6} {:7.0} {:11.3} {harmonic_terms:15} {:16.0} {:19.0} {:19.0}",
             m2l_s * 1e9,
             m2l_s * 1e9 / terms as f64,
+            harmonic_s * 1e9,
             ts * 1e9,
             tg * 1e9
         );
