@@ -15,7 +15,7 @@ use crate::params::{FmmParams, Par};
 use crate::passes::{Downward, fold_all_harmonic, upward_subtree, upward_top_cell};
 use crate::sources::{Field, Sources, Targets};
 use crate::tolerance::{Accuracy, ErrorEstimate, Problem, TuneConfig, Tuner};
-use crate::traversal::{Counts, HarmonicLocals, Scene, TaskOutput};
+use crate::traversal::{Counts, HarmonicLocals, RISK_CORES, Scene, TaskOutput, risky_targets};
 use crate::tree::{Octree, TreeLimits, task_roots};
 use crate::workspace::Workspace;
 
@@ -262,13 +262,14 @@ impl<K: Kernel> Fmm<K> {
                         &problem,
                         |chosen, field| {
                             *params = chosen;
-                            Run {
+                            let stats = Run {
                                 kernel,
                                 params: chosen,
                                 ws,
                                 forest,
                             }
-                            .evaluate(&src, tgt, output, field)
+                            .evaluate(&src, tgt, output, field);
+                            (stats, ws.risky_targets.clone())
                         },
                         field,
                     )
@@ -395,6 +396,7 @@ impl<K: Kernel> Run<'_, K> {
         };
         ws.acc.clear();
         ws.acc.resize(target_tree.perm.len(), PointField::default());
+        ws.risky_targets.clear();
         ws.locals.clear();
         ws.locals.resize(target_tree.cells.len() * n, [0.0; 4]);
         let harmonic = !ws.harmonic_multipoles.is_empty();
@@ -410,6 +412,10 @@ impl<K: Kernel> Run<'_, K> {
             multipoles: &ws.multipoles,
             harmonic_multipoles: harmonic.then_some(&ws.harmonic_multipoles[..]),
             theta: self.params.theta,
+            risk_reach: self
+                .kernel
+                .singular_beyond()
+                .map_or(f64::INFINITY, |far| RISK_CORES * far / 10.0),
             mode: PairMode::new(&ws.soa, output),
             length: ws.length,
         };
@@ -432,6 +438,7 @@ impl<K: Kernel> Run<'_, K> {
                 locals,
                 has_local: vec![false; n_cells],
                 harmonic: HarmonicLocals::new(if harmonic { n_cells } else { 0 }),
+                risky: vec![false; n_cells],
                 acc,
                 tensor: vec![0.0; n],
                 near: Vec::new(),
@@ -465,14 +472,23 @@ impl<K: Kernel> Run<'_, K> {
             );
             out.counts.t_far = (t1 - t0).as_secs_f64() + t2.elapsed().as_secs_f64();
             out.counts.t_near = (t2 - t1).as_secs_f64();
-            out.counts
+            (out.counts, risky_targets(target_tree, out.root, &mut out.risky))
         });
-        counts.into_iter().fold(Counts::default(), |a, c| Counts {
-            m2l: a.m2l + c.m2l,
-            p2p_pairs: a.p2p_pairs + c.p2p_pairs,
-            t_far: a.t_far + c.t_far,
-            t_near: a.t_near + c.t_near,
-        })
+        ws.risky_targets.extend(
+            counts
+                .iter()
+                .flat_map(|(_, r)| r.iter().map(|&i| target_tree.perm[i as usize])),
+        );
+        ws.risky_targets.sort_unstable();
+        counts
+            .into_iter()
+            .map(|(c, _)| c)
+            .fold(Counts::default(), |a, c| Counts {
+                m2l: a.m2l + c.m2l,
+                p2p_pairs: a.p2p_pairs + c.p2p_pairs,
+                t_far: a.t_far + c.t_far,
+                t_near: a.t_near + c.t_near,
+            })
     }
 
     fn scatter(&self, targets: Targets<'_>, output: Output, field: &mut Field) {

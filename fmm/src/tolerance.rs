@@ -23,6 +23,14 @@
 //! to the θ-criterion's worst cases carry much of the norm), so a 256-target estimate was seen 2× low
 //! on the helix. With n_check = 512 and `accept_margin` = 2 every one of the 27 test cases of
 //! `tests/tolerance.rs` meets ε; the check costs n_check·N pair evaluations (≈ 1–5 % of the FMM).
+//!
+//! **Risky stratum.** The worst tail comes from translations with the kernel's own (mollified)
+//! tensor between cells whose radii add up to more than a core size
+//! (`traversal::RISK_CORES`): at the MAC's worst separations that series converges more slowly
+//! than the singular one. On the helix at σ/h = 0.5, for example, 10 of 10⁴ targets carried 87 %
+//! of the squared ∇u error, and a uniform sample missed them. The traversal marks those targets.
+//! When they are at most half of all targets, n_check/2 more check targets are drawn from them,
+//! and the error is estimated by stratified sampling (`stratified_estimate`).
 
 use std::time::Instant;
 
@@ -220,14 +228,14 @@ impl Tuner {
         &mut self,
         kernel: &K,
         problem: &Problem<'_>,
-        mut evaluate: impl FnMut(FmmParams, &mut Field) -> Stats,
+        mut evaluate: impl FnMut(FmmParams, &mut Field) -> (Stats, Vec<u32>),
         field: &mut Field,
     ) -> Result<(Stats, ErrorEstimate), crate::FmmError> {
         self.calls += 1;
         let gradient = problem.output.has_gradient();
         let check_now = self.good.is_none() || (self.calls - 1).is_multiple_of(self.config.check_every.max(1) as u64);
         if !check_now && let Some(params) = self.good {
-            let stats = evaluate(params, field);
+            let (stats, _) = evaluate(params, field);
             let mut est = self.last.unwrap_or_default();
             est.n_check = 0;
             est.tries = 1;
@@ -250,11 +258,31 @@ impl Tuner {
         loop {
             tries += 1;
             let params = self.choose(gradient, problem.max_depth);
-            let stats = evaluate(params, field);
+            let (stats, risky) = evaluate(params, field);
             self.calibrate_costs(&stats);
-            let mut est = estimate(field, &sample, &reference, gradient);
+            let t1 = Instant::now();
+            let mut est = match self.risky_sample(&risky, problem.targets.len(), tries) {
+                Some(extra) => {
+                    let probe: Vec<Vec3> = extra.iter().map(|&i| problem.targets[i]).collect();
+                    let extra_reference = crate::direct::evaluate(
+                        kernel,
+                        problem.sources,
+                        crate::Targets::Points(&probe),
+                        problem.output,
+                        self.config.par,
+                    )?;
+                    let strata = Strata {
+                        risky: &risky,
+                        n_targets: problem.targets.len(),
+                        extra: &extra,
+                        extra_reference: &extra_reference,
+                    };
+                    stratified_estimate(field, &sample, &reference, &strata, gradient)
+                }
+                None => estimate(field, &sample, &reference, gradient),
+            };
             est.tries = tries;
-            est.t_check_s = t_check;
+            est.t_check_s = t_check + t1.elapsed().as_secs_f64();
             self.record(params, &est, gradient);
             let accepted = est.max() * self.config.accept_margin <= self.eps;
             est.met = est.max() <= self.eps;
@@ -286,6 +314,25 @@ impl Tuner {
         }
         let mut rng = SplitMix64::new(0x7013_u64 ^ self.calls.wrapping_mul(0x9E37_79B9));
         (0..m).map(|_| (rng.next_u64() % n_targets as u64) as usize).collect()
+    }
+
+    /// A second sample of `n_check / 2` targets drawn from the risky set (caller's indices,
+    /// ascending), when that set is non-empty and at most half of all targets: a larger set is
+    /// already well covered by the uniform sample.
+    fn risky_sample(&self, risky: &[u32], n_targets: usize, try_no: usize) -> Option<Vec<usize>> {
+        if risky.is_empty() || 2 * risky.len() > n_targets {
+            return None;
+        }
+        let m = (self.config.n_check / 2).max(1);
+        if m >= risky.len() {
+            return Some(risky.iter().map(|&i| i as usize).collect());
+        }
+        let mut rng = SplitMix64::new(0x51A7_u64 ^ self.calls.wrapping_mul(0x9E37_79B9) ^ (try_no as u64) << 40);
+        Some(
+            (0..m)
+                .map(|_| risky[(rng.next_u64() % risky.len() as u64) as usize] as usize)
+                .collect(),
+        )
     }
 
     fn record(&mut self, params: FmmParams, est: &ErrorEstimate, gradient: bool) {
@@ -677,6 +724,78 @@ fn measure_unit_costs<K: Kernel>(kernel: &K, sources: &Sources<'_>, output: Outp
     }
 }
 
+/// The risky stratum of a stratified estimate: the risky targets (ascending), and a sample drawn
+/// from them with its direct reference.
+struct Strata<'a> {
+    risky: &'a [u32],
+    n_targets: usize,
+    extra: &'a [usize],
+    extra_reference: &'a Field,
+}
+
+/// Relative L2 errors estimated by stratified sampling: Σ‖e‖² over the risky targets R from the
+/// uniform sample's members of R pooled with the extra sample (both uniform over R), Σ‖e‖² over
+/// the rest from the uniform sample's other members, and Σ‖f‖² from the uniform sample:
+///   E ≈ |R| mean_R ‖e‖² + (N − |R|) mean_O ‖e‖²,   F ≈ N mean ‖f‖²,   error = √(E / F).
+/// Each stratum's mean is unbiased, so the estimate targets the same quantity as [`estimate`], but
+/// a tail of large errors inside R, which a uniform sample of a few hundred can miss entirely, is
+/// sampled n_check/2 times.
+fn stratified_estimate(
+    field: &Field,
+    sample: &[usize],
+    reference: &Field,
+    strata: &Strata<'_>,
+    gradient: bool,
+) -> ErrorEstimate {
+    let in_risky = |i: usize| strata.risky.binary_search(&(i as u32)).is_ok();
+    // [risky, other] sums of squared errors and counts; the squared field over the uniform sample.
+    let mut err = [[0.0; 2]; 2];
+    let mut count = [0usize; 2];
+    let mut norm = [0.0; 2];
+    let mut add = |i: usize, reference: &Field, k: usize, uniform: bool| {
+        let s = usize::from(!in_risky(i));
+        if uniform || s == 0 {
+            count[s] += 1;
+            err[0][s] += (field.velocity[i] - reference.velocity[k]).norm_squared();
+            if gradient {
+                err[1][s] += (field.gradient[i] - reference.gradient[k]).norm_squared();
+            }
+        }
+        if uniform {
+            norm[0] += reference.velocity[k].norm_squared();
+            if gradient {
+                norm[1] += reference.gradient[k].norm_squared();
+            }
+        }
+    };
+    for (k, &i) in sample.iter().enumerate() {
+        add(i, reference, k, true);
+    }
+    for (k, &i) in strata.extra.iter().enumerate() {
+        add(i, strata.extra_reference, k, false);
+    }
+    let n_r = strata.risky.len() as f64;
+    let n_o = (strata.n_targets - strata.risky.len()) as f64;
+    let mean = |sum: f64, c: usize| if c > 0 { sum / c as f64 } else { 0.0 };
+    let rel = |q: usize| {
+        let e = n_r * mean(err[q][0], count[0]) + n_o * mean(err[q][1], count[1]);
+        let f = strata.n_targets as f64 * mean(norm[q], sample.len());
+        if f > 0.0 {
+            (e / f).sqrt()
+        } else if e > 0.0 {
+            f64::INFINITY
+        } else {
+            0.0
+        }
+    };
+    ErrorEstimate {
+        err_u: rel(0),
+        err_gradu: gradient.then(|| rel(1)),
+        n_check: sample.len() + strata.extra.len(),
+        ..ErrorEstimate::default()
+    }
+}
+
 /// Relative L2 errors of `field` at `sample` against `reference` (one entry per sampled target).
 fn estimate(field: &Field, sample: &[usize], reference: &Field, gradient: bool) -> ErrorEstimate {
     let rel = |num: f64, den: f64| {
@@ -719,6 +838,52 @@ mod tests {
                 .sum();
             assert_eq!(m2l_term_count(p), brute, "p = {p}");
         }
+    }
+
+    /// With the uniform sample covering every target once and the risky sample covering the risky
+    /// set once, every stratum mean is exact, so the stratified estimate is the exact relative
+    /// error (to rounding), here with all the error inside the risky set.
+    #[test]
+    fn stratified_estimate_is_exact_on_complete_samples() {
+        let n = 50;
+        let risky: Vec<u32> = vec![3, 17, 18, 40];
+        let mut reference = Field::zeros(n, true);
+        let mut field = Field::zeros(n, true);
+        for i in 0..n {
+            let x = i as f64;
+            reference.velocity[i] = Vec3::new(1.0 + 0.1 * x, -0.5, 0.3 * x.sin());
+            reference.gradient[i] = crate::geom::Mat3::from_fn(|r, c| (x + r as f64 - c as f64).cos());
+            field.velocity[i] = reference.velocity[i];
+            field.gradient[i] = reference.gradient[i];
+        }
+        for (k, &i) in risky.iter().enumerate() {
+            field.velocity[i as usize].x += 1e-3 * (k + 1) as f64;
+            field.gradient[i as usize][(1, 2)] -= 2e-3 * (k + 1) as f64;
+        }
+        let all: Vec<usize> = (0..n).collect();
+        let extra: Vec<usize> = risky.iter().map(|&i| i as usize).collect();
+        let extra_reference = Field {
+            velocity: extra.iter().map(|&i| reference.velocity[i]).collect(),
+            gradient: extra.iter().map(|&i| reference.gradient[i]).collect(),
+        };
+        let strata = Strata {
+            risky: &risky,
+            n_targets: n,
+            extra: &extra,
+            extra_reference: &extra_reference,
+        };
+        let got = stratified_estimate(&field, &all, &reference, &strata, true);
+        let plain = estimate(&field, &all, &reference, true);
+        // Same sums in a different order: a few ulps.
+        assert!(
+            (got.err_u / plain.err_u - 1.0).abs() < 1e-12,
+            "{} vs {}",
+            got.err_u,
+            plain.err_u
+        );
+        let (g, p) = (got.err_gradu.unwrap_or(0.0), plain.err_gradu.unwrap_or(1.0));
+        assert!((g / p - 1.0).abs() < 1e-12, "{g} vs {p}");
+        assert_eq!(got.n_check, n + risky.len());
     }
 
     #[test]

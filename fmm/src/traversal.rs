@@ -48,6 +48,9 @@ pub(crate) struct Scene<'a, K: Kernel> {
     /// field: the singular-tensor M2L then runs on those (`operators::m2l_harmonic_to_order`).
     pub harmonic_multipoles: Option<&'a [Coef]>,
     pub theta: f64,
+    /// Cell pairs translated with the kernel's own tensor whose radii sum beyond this length mark
+    /// their target cell as risky ([`RISK_CORES`] core sizes; ∞ without a singular far field).
+    pub risk_reach: f64,
     pub mode: PairMode,
     /// The expansions' length unit ℓ.
     pub length: f64,
@@ -109,6 +112,8 @@ pub(crate) struct TaskOutput<'a> {
     pub has_local: Vec<bool>,
     /// Harmonic locals of the singular-tensor M2L, for the cells that receive one.
     pub harmonic: HarmonicLocals,
+    /// Cells that received a risky translation (see [`Scene::risk_reach`]).
+    pub risky: Vec<bool>,
     pub acc: &'a mut [PointField],
     pub tensor: Vec<f64>,
     /// Near-field leaf pairs (target leaf, source leaf) found by the traversal, done afterwards.
@@ -131,8 +136,7 @@ impl<K: Kernel> Scene<'_, K> {
         let dist2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
         let reach = ca.radius + cb.radius;
         if reach * reach < self.theta * self.theta * dist2 {
-            let dist = dist2.sqrt();
-            self.m2l_cell(a, b, d, dist - reach, reach / dist, out);
+            self.m2l_cell(a, b, d, dist2.sqrt(), reach, out);
         } else if ca.is_leaf() && cb.is_leaf() {
             out.near.push((a, b));
         } else if cb.is_leaf() || (!ca.is_leaf() && ca.radius >= cb.radius) {
@@ -146,11 +150,15 @@ impl<K: Kernel> Scene<'_, K> {
         }
     }
 
-    fn m2l_cell(&self, a: u32, b: u32, d: [f64; 3], closest: f64, rho: f64, out: &mut TaskOutput<'_>) {
+    fn m2l_cell(&self, a: u32, b: u32, d: [f64; 3], dist: f64, reach: f64, out: &mut TaskOutput<'_>) {
         let n = self.table.len();
         let la = (a - out.root) as usize;
         let lb = b as usize;
+        let (closest, rho) = (dist - reach, reach / dist);
         let singular = self.kernel.singular_beyond().is_some_and(|far| closest >= far);
+        if !singular && reach > self.risk_reach {
+            out.risky[la] = true;
+        }
         let order = pair_order(self.table.order(), self.theta, rho);
         if singular {
             scaled_derivative_tensor_to_order_into(
@@ -229,6 +237,38 @@ impl<K: Kernel> Scene<'_, K> {
         }
         out.near = near;
     }
+}
+
+/// Core sizes (a tenth of [`Kernel::singular_beyond`], which is 10σ for the Gaussian) beyond which
+/// the radii of two cells translated with the kernel's own tensor make the pair risky. The
+/// mollified kernel's Taylor series converges more slowly than the singular one's when the cells
+/// are not small against the core, and at the MAC's worst separations such pairs leave a few
+/// targets with errors 100–1000× the typical one (validation/README.md, trade study). Tolerance
+/// mode samples the targets under such pairs separately, so that its estimate sees that tail.
+pub(crate) const RISK_CORES: f64 = 1.0;
+
+/// The targets (sorted order) of the subtree at `root` that lie in a risky cell or below one;
+/// `risky` starts at `root` and is propagated down in place.
+pub(crate) fn risky_targets(tree: &Octree, root: u32, risky: &mut [bool]) -> Vec<u32> {
+    let mut out = Vec::new();
+    if risky.is_empty() {
+        return out;
+    }
+    for id in root..tree.cells[root as usize].subtree_end {
+        let local = (id - root) as usize;
+        if !risky[local] {
+            continue;
+        }
+        let cell = &tree.cells[id as usize];
+        if cell.is_leaf() {
+            out.extend(cell.points().map(|i| i as u32));
+        } else {
+            for &child in cell.child_ids() {
+                risky[(child - root) as usize] = true;
+            }
+        }
+    }
+    out
 }
 
 /// The truncation order of an M2L at separation ratio ρ = (r_A + r_B)/d under the MAC θ at order

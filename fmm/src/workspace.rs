@@ -27,6 +27,9 @@ pub struct Workspace {
     /// Multipoles folded onto the harmonic coefficients, (p + 1)² per source cell (kernels with a
     /// singular far field only).
     pub(crate) harmonic_multipoles: Vec<Coef>,
+    /// Targets (caller's order, ascending) under a risky translation of the last evaluation
+    /// (`traversal::RISK_CORES`); tolerance mode samples them separately.
+    pub(crate) risky_targets: Vec<u32>,
     /// Field accumulated at the targets, in target-tree order.
     pub(crate) acc: Vec<PointField>,
     /// Length unit ℓ of the expansions (the tree size).

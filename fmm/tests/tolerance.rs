@@ -58,6 +58,41 @@ fn achieved_error_is_within_tolerance_over_distributions_and_core_sizes() {
     println!("worst true error / ε = {worst:.3}");
 }
 
+/// The trade study's one miss (validation/README.md): N = 1e4 on the helix, σ/h = 0.5, ε = 1e-6.
+/// There a setting's ∇u error is carried by ~10 targets under Gaussian-tensor translations of
+/// cells larger than σ, which a uniform 512-target sample misses with probability ≈ 0.6; the
+/// first call then accepted 3.3e-6 on an estimate of 4.3e-7. The risky stratum samples exactly
+/// those targets. Checked on all 10⁴ targets against the full direct sum, after each of three
+/// calls (the trade study reports the third), with no margin of its own.
+#[test]
+fn heavy_tailed_errors_under_risky_translations_are_sampled() {
+    let c = cloud_with(Distribution::Helix, 10_000, 1, Strengths::Smooth);
+    let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
+    let kernel = Gaussian::new(0.5 * c.h()).expect("valid");
+    let exact = direct::evaluate(
+        &kernel,
+        &sources,
+        Targets::Sources,
+        Output::VelocityGradient,
+        Par::Rayon,
+    )
+    .expect("valid");
+    let eps = 1e-6;
+    let mut fmm = Fmm::with_tolerance(kernel, eps).expect("valid");
+    for call in 0..3 {
+        let (field, stats) = fmm
+            .evaluate(&sources, Targets::Sources, Output::VelocityGradient)
+            .expect("valid");
+        let eu = rel_l2_vec(&field.velocity, &exact.velocity);
+        let eg = rel_l2_mat(&field.gradient, &exact.gradient);
+        assert!(
+            eu <= eps && eg <= eps,
+            "call {call}: {:?}: err u {eu:e}, ∇u {eg:e}",
+            stats.params
+        );
+    }
+}
+
 #[test]
 fn choice_is_reused_and_estimates_follow_the_cloud() {
     let c = cloud_with(Distribution::Helix, 3000, 3, Strengths::Smooth);
