@@ -245,14 +245,7 @@ impl Tuner {
         self.refresh_counts(kernel, problem);
         let sample = self.sample(problem.targets.len());
         let t0 = Instant::now();
-        let probe: Vec<Vec3> = sample.iter().map(|&i| problem.targets[i]).collect();
-        let reference = crate::direct::evaluate(
-            kernel,
-            problem.sources,
-            crate::Targets::Points(&probe),
-            problem.output,
-            self.config.par,
-        )?;
+        let reference = direct_reference(kernel, problem, &sample, self.config.par)?;
         let t_check = t0.elapsed().as_secs_f64();
         let mut tries = 0;
         loop {
@@ -263,14 +256,7 @@ impl Tuner {
             let t1 = Instant::now();
             let mut est = match self.risky_sample(&risky, problem.targets.len(), tries) {
                 Some(extra) => {
-                    let probe: Vec<Vec3> = extra.iter().map(|&i| problem.targets[i]).collect();
-                    let extra_reference = crate::direct::evaluate(
-                        kernel,
-                        problem.sources,
-                        crate::Targets::Points(&probe),
-                        problem.output,
-                        self.config.par,
-                    )?;
+                    let extra_reference = direct_reference(kernel, problem, &extra, self.config.par)?;
                     let strata = Strata {
                         risky: &risky,
                         n_targets: problem.targets.len(),
@@ -724,6 +710,35 @@ fn measure_unit_costs<K: Kernel>(kernel: &K, sources: &Sources<'_>, output: Outp
     }
 }
 
+/// √(num/den) for sums of squared errors and of squared values: ∞ for error on a zero field, 0 for
+/// none.
+fn relative_l2(num: f64, den: f64) -> f64 {
+    if den > 0.0 {
+        (num / den).sqrt()
+    } else if num > 0.0 {
+        f64::INFINITY
+    } else {
+        0.0
+    }
+}
+
+/// The direct sum at the problem's targets `sample` (the check's reference).
+fn direct_reference<K: Kernel>(
+    kernel: &K,
+    problem: &Problem<'_>,
+    sample: &[usize],
+    par: Par,
+) -> Result<Field, crate::FmmError> {
+    let probe: Vec<Vec3> = sample.iter().map(|&i| problem.targets[i]).collect();
+    crate::direct::evaluate(
+        kernel,
+        problem.sources,
+        crate::Targets::Points(&probe),
+        problem.output,
+        par,
+    )
+}
+
 /// The risky stratum of a stratified estimate: the risky targets (ascending), and a sample drawn
 /// from them with its direct reference.
 struct Strata<'a> {
@@ -779,14 +794,7 @@ fn stratified_estimate(
     let mean = |sum: f64, c: usize| if c > 0 { sum / c as f64 } else { 0.0 };
     let rel = |q: usize| {
         let e = n_r * mean(err[q][0], count[0]) + n_o * mean(err[q][1], count[1]);
-        let f = strata.n_targets as f64 * mean(norm[q], sample.len());
-        if f > 0.0 {
-            (e / f).sqrt()
-        } else if e > 0.0 {
-            f64::INFINITY
-        } else {
-            0.0
-        }
+        relative_l2(e, strata.n_targets as f64 * mean(norm[q], sample.len()))
     };
     ErrorEstimate {
         err_u: rel(0),
@@ -798,15 +806,7 @@ fn stratified_estimate(
 
 /// Relative L2 errors of `field` at `sample` against `reference` (one entry per sampled target).
 fn estimate(field: &Field, sample: &[usize], reference: &Field, gradient: bool) -> ErrorEstimate {
-    let rel = |num: f64, den: f64| {
-        if den > 0.0 {
-            (num / den).sqrt()
-        } else if num > 0.0 {
-            f64::INFINITY
-        } else {
-            0.0
-        }
-    };
+    let rel = relative_l2;
     let (mut nu, mut du, mut ng, mut dg) = (0.0, 0.0, 0.0, 0.0);
     for (k, &i) in sample.iter().enumerate() {
         nu += (field.velocity[i] - reference.velocity[k]).norm_squared();

@@ -4,7 +4,12 @@
 //! reused across calls.
 
 use vortex_fmm::testing::{Distribution, Strengths, cloud_with, rel_l2_mat, rel_l2_vec};
-use vortex_fmm::{Fmm, Gaussian, Images, Output, Par, Sources, Targets, Vec3, direct};
+use vortex_fmm::{Field, Fmm, Gaussian, Images, Output, Par, Sources, Targets, Vec3, direct};
+
+/// The direct-sum u and ∇u at the sources themselves: the reference of every test here.
+fn exact_field(kernel: &Gaussian, sources: &Sources<'_>) -> Field {
+    direct::evaluate(kernel, sources, Targets::Sources, Output::VelocityGradient, Par::Rayon).expect("valid")
+}
 
 /// Every combination of the list (27 cases at N = 4000, on two seeds). The engine accepts a
 /// result when its 512-target estimate is below ε/2; the true error can exceed the estimate by the
@@ -22,14 +27,7 @@ fn achieved_error_is_within_tolerance_over_distributions_and_core_sizes() {
         let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
         for sigma_over_h in [0.5, 1.0, 4.0] {
             let kernel = Gaussian::new(sigma_over_h * c.h()).expect("valid");
-            let exact = direct::evaluate(
-                &kernel,
-                &sources,
-                Targets::Sources,
-                Output::VelocityGradient,
-                Par::Rayon,
-            )
-            .expect("valid");
+            let exact = exact_field(&kernel, &sources);
             for eps in [1e-3, 1e-6, 1e-9] {
                 let mut fmm =
                     Fmm::with_tolerance(Gaussian::new(sigma_over_h * c.h()).expect("valid"), eps).expect("valid");
@@ -69,14 +67,7 @@ fn heavy_tailed_errors_under_risky_translations_are_sampled() {
     let c = cloud_with(Distribution::Helix, 10_000, 1, Strengths::Smooth);
     let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
     let kernel = Gaussian::new(0.5 * c.h()).expect("valid");
-    let exact = direct::evaluate(
-        &kernel,
-        &sources,
-        Targets::Sources,
-        Output::VelocityGradient,
-        Par::Rayon,
-    )
-    .expect("valid");
+    let exact = exact_field(&kernel, &sources);
     let eps = 1e-6;
     let mut fmm = Fmm::with_tolerance(kernel, eps).expect("valid");
     for call in 0..3 {
