@@ -244,6 +244,7 @@ impl<K: Kernel> Fmm<K> {
                 params: *params,
                 ws,
                 forest,
+                track_risk: false,
             }
             .evaluate(&src, tgt, output, field)),
             Some(tuner) => {
@@ -267,6 +268,7 @@ impl<K: Kernel> Fmm<K> {
                                 params: chosen,
                                 ws,
                                 forest,
+                                track_risk: true,
                             }
                             .evaluate(&src, tgt, output, field);
                             (stats, ws.risky_targets.clone())
@@ -294,6 +296,9 @@ struct Run<'a, K: Kernel> {
     ws: &'a mut Workspace,
     /// With images: the source tree is a forest of transformed copies of the modelled part's tree.
     forest: Option<Forest<'a>>,
+    /// Collect the targets under risky translations into `ws.risky_targets` (tolerance mode's
+    /// check needs them; a fixed evaluation skips the work).
+    track_risk: bool,
 }
 
 /// The modelled part of an evaluation with images.
@@ -412,10 +417,10 @@ impl<K: Kernel> Run<'_, K> {
             multipoles: &ws.multipoles,
             harmonic_multipoles: harmonic.then_some(&ws.harmonic_multipoles[..]),
             theta: self.params.theta,
-            risk_reach: self
-                .kernel
-                .singular_beyond()
-                .map_or(f64::INFINITY, |far| RISK_CORES * far / 10.0),
+            risk_reach: match self.kernel.singular_beyond() {
+                Some(far) if self.track_risk => RISK_CORES * far / 10.0,
+                _ => f64::INFINITY,
+            },
             mode: PairMode::new(&ws.soa, output),
             length: ws.length,
         };
@@ -438,7 +443,7 @@ impl<K: Kernel> Run<'_, K> {
                 locals,
                 has_local: vec![false; n_cells],
                 harmonic: HarmonicLocals::new(if harmonic { n_cells } else { 0 }),
-                risky: vec![false; n_cells],
+                risky: vec![false; if self.track_risk { n_cells } else { 0 }],
                 acc,
                 tensor: vec![0.0; n],
                 near: Vec::new(),
