@@ -306,7 +306,7 @@ impl Kernel for Gaussian {
 
     /// Per chunk, the one form all its lanes need: the Boys form when every a < A_SWITCH, the
     /// r-form when every a ≥ A_SWITCH, the singular kernel when every separation is at least
-    /// [`SINGULAR_BEYOND_SIGMAS`] σ (there the two agree to round-off, module doc of
+    /// `SINGULAR_BEYOND_SIGMAS` (10) σ (there the two agree to round-off, module doc of
     /// `singular_beyond`), and both forms with a per-lane select otherwise. Neighbouring sources
     /// share a chunk, so most chunks take one form and skip the other's work.
     #[inline(always)]
