@@ -111,7 +111,12 @@ def test_fmm_matches_numpy_sum_velocity_and_gradient(cloud):
     assert fmm.stats["n_m2l"] > 0  # the far field was used, not only the near field
     u2, g2 = fmm.evaluate(x, alpha, source, targets=targets)
     assert g2 is None
-    np.testing.assert_array_equal(u2, u)  # a reused workspace gives the same bits
+    # Velocity alone agrees with the velocity of the gradient call to round-off, not bitwise: with
+    # the gradient the Gaussian pair loop picks its form per chunk of 8 sources (ARCHITECTURE.md).
+    # Measured: 3e-14 relative per entry at most; 1e-12 of the largest entry leaves a margin.
+    assert np.max(np.abs(u2 - u)) <= 1e-12 * np.max(np.abs(u))
+    u3, _ = fmm.evaluate(x, alpha, source, targets=targets)
+    np.testing.assert_array_equal(u3, u2)  # a reused workspace gives the same bits
 
 
 def test_gradient_layout_is_du_i_dx_j(cloud):
