@@ -126,7 +126,8 @@ static void test_fmm_against_c_loop(void) {
     CHECK(vfmm_last_stats(fmm, &s) == VFMM_OK && s.order == 12 && s.n_m2l > 0 && s.est_met == -1,
           "stats order %d m2l %llu", s.order, (unsigned long long)s.n_m2l);
 
-    /* Velocity only: same velocity bits as with the gradient (the gradient is extra work only). */
+    /* Velocity only: the velocity of the gradient call to round-off (with the gradient the Gaussian
+     * pair loop picks its form per chunk of sources, so the bits may differ; 1e-14 is a few ulps). */
     double *u2 = malloc(3 * n * sizeof *u2);
     st = vfmm_evaluate(fmm, n, x, a, NULL, NULL, n, NULL, NULL, u2, NULL);
     CHECK(st == VFMM_OK, "evaluate u only: %s", vfmm_last_error());
