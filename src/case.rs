@@ -162,6 +162,11 @@ fn positive_or(x: f64, bad: impl FnOnce() -> CaseError) -> Result<f64, CaseError
     if x.is_finite() && x > 0.0 { Ok(x) } else { Err(bad()) }
 }
 
+/// `x` if it is finite and > 0, else the value error of `key` in the case file at `path`.
+fn positive_key(path: &Path, key: &str, x: f64, hint: &'static str) -> Result<f64, CaseError> {
+    positive_or(x, || value_error(path, key, x.to_string(), hint))
+}
+
 impl CaseError {
     /// The data file `file` named by `key` of the case file `path` failed to load.
     fn from_geometry(path: &Path, key: &'static str, file: &Path, e: GeometryError) -> Self {
@@ -455,7 +460,7 @@ impl BemCase {
     fn from_file(file: CaseFile, path: &Path, stem: &str) -> Result<Self, CaseError> {
         let bad = |key: &str, value: String, hint: &'static str| value_error(path, key, value, hint);
         let b = file.bem.ok_or_else(|| missing_table(path, "bem"))?;
-        let positive = |key: &str, x: f64, hint: &'static str| positive_or(x, || bad(key, x.to_string(), hint));
+        let positive = |key: &str, x: f64, hint: &'static str| positive_key(path, key, x, hint);
         let diameter = positive("bem.diameter_m", b.diameter_m, "a propeller diameter > 0 in metres")?;
         let j = positive("bem.j", b.j, "an advance ratio J = V_A/(nD) > 0")?;
         let n_rps = positive("bem.n_rps", b.n_rps, "a rotation rate > 0 in revolutions per second")?;
@@ -757,7 +762,7 @@ impl VpmCase {
             });
         }
         let v = file.vpm.ok_or_else(|| missing_table(path, "vpm"))?;
-        let positive = |key: &str, x: f64, hint: &'static str| positive_or(x, || bad(key, x.to_string(), hint));
+        let positive = |key: &str, x: f64, hint: &'static str| positive_key(path, key, x, hint);
         let dt = positive("vpm.dt_s", v.dt_s, "a time step > 0 in seconds")?;
         let h = positive("vpm.h_m", v.h_m, "a particle spacing > 0 in metres")?;
         let overlap = positive(
