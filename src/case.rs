@@ -52,7 +52,8 @@
 //! n_rps = 15.0
 //! density_kg_m3 = 998.0
 //! viscosity_m2_s = 1.0e-6
-//! friction = "schlichting"    # off | schlichting | schlichting-as-printed
+//! friction = "schlichting"    # off | schlichting | schlichting-as-printed | transitional
+//! friction_transition_re = 5e5  # only with "transitional": Re_x of the laminar–turbulent switch
 //! wake_revolutions = 3.0
 //! wake_steps_per_revolution = 30
 //! wake_first_step = 0.1       # the first wake step as a fraction of the full one
@@ -218,6 +219,8 @@ struct BemFile {
     #[serde(default = "default_friction")]
     friction: String,
     #[serde(default)]
+    friction_transition_re: Option<f64>,
+    #[serde(default)]
     wake_revolutions: Option<f64>,
     #[serde(default)]
     wake_steps_per_revolution: Option<usize>,
@@ -282,6 +285,10 @@ fn default_density() -> f64 {
 fn default_water_viscosity() -> f64 {
     1.0e-6
 }
+/// Re_x of the laminar–turbulent transition when a case asks for transitional friction without
+/// giving it: the flat plate's classical value.
+const DEFAULT_TRANSITION_RE: f64 = 5e5;
+
 fn default_friction() -> String {
     "schlichting".into()
 }
@@ -510,14 +517,31 @@ impl BemCase {
             "off" => Friction::Off,
             "schlichting" => Friction::Schlichting,
             "schlichting-as-printed" => Friction::SchlichtingAsPrinted,
+            "transitional" => Friction::Transitional {
+                re_transition: b.friction_transition_re.unwrap_or(DEFAULT_TRANSITION_RE),
+            },
             _ => {
                 return Err(bad(
                     "bem.friction",
                     b.friction,
-                    "\"off\", \"schlichting\" or \"schlichting-as-printed\"",
+                    "\"off\", \"schlichting\", \"schlichting-as-printed\" or \"transitional\"",
                 ));
             }
         };
+        if let Some(re) = b.friction_transition_re {
+            if !matches!(friction, Friction::Transitional { .. }) {
+                return Err(bad(
+                    "bem.friction_transition_re",
+                    re.to_string(),
+                    "friction = \"transitional\" with it (the other models have no transition), or no such key",
+                ));
+            }
+            positive(
+                "bem.friction_transition_re",
+                re,
+                "a Reynolds number > 0 (a flat plate: about 5e5)",
+            )?;
+        }
         let defaults = OpenWater::default();
         let open_water = OpenWater {
             j,
@@ -1006,6 +1030,34 @@ core_m = 0.1
         assert!((h.nose[0].0 + 0.025).abs() < 1e-12 && (h.nose[21].0 + 0.13369).abs() < 1e-9);
         let vpm = BemCase::load(&dir.join("ring_gaussian.toml")).unwrap_err().to_string();
         assert!(vpm.contains("available: \"bem\""), "{vpm}");
+    }
+
+    /// The friction key picks each model; the transition Reynolds number defaults to 5e5.
+    #[test]
+    fn friction_models_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("validation/cases");
+        let data = dir.join("../data");
+        let text = std::fs::read_to_string(dir.join("pptc_bem_j1.0.toml"))
+            .unwrap()
+            .replace("../data/", &format!("{}/", data.display()));
+        let with = |friction: &str| {
+            let path = std::env::temp_dir().join(format!("propwake-friction-{}.toml", std::process::id()));
+            std::fs::write(&path, text.replace("friction = \"schlichting\"", friction)).unwrap();
+            let case = BemCase::load(&path);
+            std::fs::remove_file(&path).unwrap();
+            case.map(|c| c.open_water.friction)
+        };
+        assert_eq!(with("friction = \"off\"").unwrap(), Friction::Off);
+        assert_eq!(
+            with("friction = \"transitional\"").unwrap(),
+            Friction::Transitional { re_transition: 5e5 }
+        );
+        assert_eq!(
+            with("friction = \"transitional\"\nfriction_transition_re = 3e5").unwrap(),
+            Friction::Transitional { re_transition: 3e5 }
+        );
+        let err = with("friction = \"laminar\"").unwrap_err().to_string();
+        assert!(err.contains("bem.friction") && err.contains("transitional"), "{err}");
     }
 
     /// Each class of bad input names its key.

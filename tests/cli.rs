@@ -255,6 +255,19 @@ fn bad_bem_cases_fail_with_the_key_named() {
         ),
         ("method", good.replace("\"bem\"", "\"rans\""), "method = \"rans\""),
         (
+            "transition-without-model",
+            good.replace("n_rps = 15.0", "n_rps = 15.0\nfriction_transition_re = 5e5"),
+            "bem.friction_transition_re = 500000",
+        ),
+        (
+            "transition-negative",
+            good.replace(
+                "n_rps = 15.0",
+                "n_rps = 15.0\nfriction = \"transitional\"\nfriction_transition_re = -1.0",
+            ),
+            "bem.friction_transition_re = -1",
+        ),
+        (
             "hub",
             format!("{good}[bem.hub]\nnose_cap = \"missing.csv\"\nnose_base_x_m = -0.025\n"),
             "bem.hub.nose_cap",

@@ -17,7 +17,8 @@
 //!   friction ½ρ C_f |q| q A along the surface velocity with Schlichting's
 //!   C_f = (2 log₁₀ Re − 0.65)^(−2.3), Re = |q| s/ν, s the distance along the chord from the leading
 //!   edge (the paper prints the formula without the 2, which would make C_f 5.6× larger: the
-//!   paper's form is [`Friction::SchlichtingAsPrinted`]). T = −Z F_x, Q = −Z M_x;
+//!   paper's form is [`Friction::SchlichtingAsPrinted`]; a laminar-then-turbulent line is
+//!   [`Friction::Transitional`]). T = −Z F_x, Q = −Z M_x;
 //!   K_T = T/(ρn²D⁴), K_Q = Q/(ρn²D⁵), η = J K_T/(2π K_Q).
 
 use std::f64::consts::{PI, TAU};
@@ -34,8 +35,10 @@ use crate::geometry::mesh::{Mesh, Panel, Vec3};
 use crate::geometry::propeller::Blade;
 use crate::geometry::section::{Section, pchip};
 
-/// The friction model.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// The friction model: the local skin-friction coefficient c_f(Re_x) of a flat plate, Re_x =
+/// |q| s/ν with s the distance along the chord from the leading edge (DESIGN §5.2 exposes it as a
+/// model choice).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub enum Friction {
     /// No friction.
     Off,
@@ -44,6 +47,17 @@ pub enum Friction {
     Schlichting,
     /// C_f = (log₁₀ Re − 0.65)^(−2.3), as printed in the paper's eq. 1.
     SchlichtingAsPrinted,
+    /// A laminar leading part and a turbulent rest: Blasius' c_f = 0.664/√Re_x up to
+    /// `re_transition`, then [`Friction::Schlichting`] from a virtual origin that keeps the
+    /// momentum thickness continuous at the transition (Schlichting, *Boundary-Layer Theory*,
+    /// ch. 21: a turbulent plate has θ/x = C_F/2 with C_F = 0.455/(log₁₀ Re)^2.58, the laminar one
+    /// θ = 0.664 x/√Re_x). A flat plate in a quiet stream transitions near Re_x = 5e5; a model
+    /// propeller at Re(0.7R) ≈ 9e5 (the PPTC) is in that range, where the fully turbulent line
+    /// overestimates the friction.
+    Transitional {
+        /// Re_x at the transition (> 0).
+        re_transition: f64,
+    },
 }
 
 impl Friction {
@@ -54,10 +68,41 @@ impl Friction {
         }
         match self {
             Friction::Off => 0.0,
-            Friction::Schlichting => (2.0 * re.log10() - 0.65).powf(-2.3),
+            Friction::Schlichting => turbulent_cf(re),
             Friction::SchlichtingAsPrinted => (re.log10() - 0.65).powf(-2.3),
+            Friction::Transitional { re_transition } => {
+                if re < re_transition {
+                    0.664 / re.sqrt()
+                } else {
+                    turbulent_cf(re - re_transition + virtual_origin_re(re_transition))
+                }
+            }
         }
     }
+}
+
+/// Schlichting's local turbulent c_f = (2 log₁₀ Re_x − 0.65)^(−2.3).
+fn turbulent_cf(re: f64) -> f64 {
+    (2.0 * re.log10() - 0.65).powf(-2.3)
+}
+
+/// The Reynolds number Re_e of a turbulent plate, measured from its own (virtual) origin, whose
+/// momentum-thickness Reynolds number Re_e C_F(Re_e)/2, C_F = 0.455/(log₁₀ Re_e)^2.58, equals the
+/// laminar 0.664 √Re_tr at the transition. Re_θ grows monotonically with Re_e, so bisection in
+/// log Re_e between 10 and Re_tr (a turbulent layer is thicker at equal length) finds it.
+fn virtual_origin_re(re_transition: f64) -> f64 {
+    let target = 0.664 * re_transition.sqrt();
+    let re_theta = |re: f64| 0.5 * re * 0.455 / re.log10().powf(2.58);
+    let (mut lo, mut hi) = (10f64.ln(), re_transition.max(20.0).ln());
+    for _ in 0..80 {
+        let mid = 0.5 * (lo + hi);
+        if re_theta(mid.exp()) < target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (0.5 * (lo + hi)).exp()
 }
 
 /// The operating point and the numerical settings of an open-water computation.
@@ -739,6 +784,33 @@ mod tests {
         let printed = Friction::SchlichtingAsPrinted.cf(1e6);
         assert!((printed / cf - 5.6).abs() < 0.2, "{}", printed / cf);
         assert!(Friction::Off.cf(1e6) == 0.0); // exactly: the model is off
+    }
+
+    #[test]
+    fn transitional_friction_is_laminar_then_turbulent_with_continuous_momentum_thickness() {
+        let model = Friction::Transitional { re_transition: 5e5 };
+        // Laminar part: Blasius (the same expression, so equal to rounding).
+        assert!((model.cf(1e5) - 0.664 / 1e5f64.sqrt()).abs() < 1e-18);
+        // The virtual origin: its turbulent momentum thickness equals the laminar one at the
+        // transition, Re_θ = 0.664 √5e5 = 469.5, to the bisection's 80 halvings (far below 1e-12).
+        let re_e = virtual_origin_re(5e5);
+        let re_theta = 0.5 * re_e * 0.455 / re_e.log10().powf(2.58);
+        assert!((re_theta / (0.664 * 5e5f64.sqrt()) - 1.0).abs() < 1e-12, "{re_theta}");
+        // A turbulent layer is thicker at equal length: the origin lies downstream of the leading
+        // edge (Re_e < Re_tr), and c_f jumps up at the transition (Blasius 9.4e-4 → turbulent).
+        assert!(re_e > 1e4 && re_e < 5e5, "{re_e}");
+        let (below, above) = (model.cf(5e5 * (1.0 - 1e-9)), model.cf(5e5));
+        assert!(
+            above > 3.0 * below && (above - turbulent_cf(re_e)).abs() < 1e-15,
+            "{below} {above}"
+        );
+        // Far downstream the turbulent part approaches the fully turbulent plate from above
+        // (its virtual origin is behind the leading edge): within 10 % at Re_x = 1e8.
+        let far = model.cf(1e8) / Friction::Schlichting.cf(1e8);
+        assert!(far > 1.0 && far < 1.1, "{far}");
+        // Below the transition the friction is well below the fully turbulent plate's (the
+        // model's point): at Re_x = 4e5, 1.05e-3 against 4.3e-3.
+        assert!(model.cf(4e5) < 0.3 * Friction::Schlichting.cf(4e5));
     }
 
     #[test]

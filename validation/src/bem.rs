@@ -1,16 +1,17 @@
 //! Validation cases of the panel method (DESIGN §6–7):
 //!
 //! * `pptc-bem`: the PPTC VP1304 in open water by the panel method alone (one blade + 4 images,
-//!   aligned helical wake, Schlichting friction), K_T and 10K_Q at J = 0.6–1.4 against the
+//!   aligned helical wake, Schlichting friction; the workshop's ρ = 998.67 kg/m³ and ν = 1.070e-6
+//!   m²/s), K_T and 10K_Q at J = 0.6–1.4 against the
 //!   blades-only experiment (smp'11 Table 4, n = 15 1/s), goal |ΔK_T| ≤ 3 % and |Δ10K_Q| ≤ 4 %
 //!   at J = 0.8–1.2, for the table of the issue: hub off and on × both readings of the rake
-//!   column, and at J = 1.0 a mesh study (40 × 16, 60 × 25, 80 × 35) and the wake's settings
+//!   column, the transitional friction line as a sensitivity, and at J = 1.0 a mesh study (40 × 16, 60 × 25, 80 × 35) and the wake's settings
 //!   (no alignment; the first wake step; the pressure Kutta condition). The goal is judged on the case files' configuration
 //!   (`validation/cases/pptc_bem_j1.0.toml`: no hub, rake downstream).
 
 use std::path::Path;
 
-use propwake::bem::openwater::{OpenWater, open_water_with_hub};
+use propwake::bem::openwater::{Friction, OpenWater, open_water_with_hub};
 use propwake::bem::solve::Kutta;
 use propwake::geometry::hub::Hub;
 use propwake::geometry::propeller::{Blade, BladeTable, RakeSign};
@@ -52,7 +53,12 @@ pub fn pptc(quick: bool) -> Result<Value, String> {
         aft_revolutions: 1.0,
     };
     let exp = experiment()?;
-    let base = OpenWater::default();
+    // The workshop's operating conditions (smp'11 case 2.1 set-up sheet: 17.5 °C fresh water).
+    let base = OpenWater {
+        rho: 998.67,
+        nu: 1.070e-6,
+        ..OpenWater::default()
+    };
     let paper_mesh = if quick { (15, 12) } else { (30, 25) };
     let mut configs = vec![
         Config {
@@ -84,6 +90,16 @@ pub fn pptc(quick: bool) -> Result<Value, String> {
             rake: RakeSign::PffUpstream,
             mesh: paper_mesh,
             ow: base,
+        });
+        configs.push(Config {
+            name: "no hub, rake downstream, transitional friction (Re_tr = 5e5)",
+            hub: false,
+            rake: RakeSign::PffDownstream,
+            mesh: paper_mesh,
+            ow: OpenWater {
+                friction: Friction::Transitional { re_transition: 5e5 },
+                ..base
+            },
         });
     }
     let mut table_rows = Vec::new();
