@@ -215,6 +215,7 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
         "est_err_u": est.map(|e| e.err_u),
         "est_err_gradu": est.and_then(|e| e.err_gradu),
         "est_n_check": est.map(|e| e.n_check),
+        "est_n_pooled": est.map(|e| e.n_pooled),
         "est_tries": est.map(|e| e.tries),
         "t_est_check_s": est.map(|e| e.t_check_s),
         "first_call_t_total_s": first.t_total_s,

@@ -18,11 +18,18 @@
 //!   refitted and the next candidate run (at most `max_tries`). The choice is kept for the next call
 //!   (time steps of a slowly changing cloud), re-explored when a cheaper candidate is predicted to
 //!   suffice and recounted when the numbers of sources or targets change by more than 25 %.
+//! * **Settled calls.** A call that repeats the setting the previous checked call accepted checks
+//!   `n_check_settled` = 128 targets (plus 64 risky ones) instead of 512, and its estimate averages
+//!   the relative squared errors of the recent checks of that setting (≥ 512 uniform targets in
+//!   all). Its own small-sample estimate must pass too; if it or the average fails, the same
+//!   evaluation is checked in full before the setting is given up. At N = 10⁴ the full check
+//!   (768 × 10⁴ pairs with the risky stratum) cost as much as the evaluation itself.
 //!
 //! The sampled error is a statistical estimate: per-target errors are heavy-tailed (a few targets next
 //! to the θ-criterion's worst cases carry much of the norm), so a 256-target estimate was seen 2× low
 //! on the helix. With n_check = 512 and `accept_margin` = 2 every one of the 27 test cases of
-//! `tests/tolerance.rs` meets ε; the check costs n_check·N pair evaluations (≈ 1–5 % of the FMM).
+//! `tests/tolerance.rs` meets ε; the check costs n_check·N pair evaluations (10–50 % of the
+//! FMM's own pair count at N = 10⁴–10⁶ and 1e-3, hence the smaller check on settled calls).
 //!
 //! **Risky stratum.** The worst tail comes from translations with the kernel's own (mollified)
 //! tensor between cells whose radii add up to more than a core size
@@ -62,8 +69,15 @@ pub enum Accuracy {
 /// Settings of tolerance mode.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TuneConfig {
-    /// Targets checked against the direct sum after each evaluation.
+    /// Targets checked against the direct sum after each evaluation that chooses a setting.
     pub n_check: usize,
+    /// Targets checked on a settled call: one that repeats the setting the previous checked call
+    /// accepted. Its relative squared errors are averaged with those of the previous checks of
+    /// that setting (weighted by their sample sizes, up to `n_check` uniform targets), so the
+    /// estimate rests on as many targets as a full check at a quarter of the cost. The call's
+    /// own small-sample estimate must pass too, so that a jump in the error is not averaged away;
+    /// when either fails, the same evaluation gets a full check before the setting is rejected.
+    pub n_check_settled: usize,
     /// Candidates must be predicted below ε / `choose_margin`.
     pub choose_margin: f64,
     /// A result is accepted when its sampled error is below ε / `accept_margin`.
@@ -80,6 +94,7 @@ impl Default for TuneConfig {
     fn default() -> Self {
         Self {
             n_check: 512,
+            n_check_settled: 128,
             choose_margin: 3.0,
             accept_margin: 2.0,
             max_tries: 4,
@@ -96,8 +111,12 @@ pub struct ErrorEstimate {
     pub err_u: f64,
     /// Relative L2 error (Frobenius) of ∇u, when the gradient was computed.
     pub err_gradu: Option<f64>,
-    /// Number of sampled targets (0: this call was not checked and repeats the last estimate).
+    /// Number of targets checked in this call (0: this call was not checked and repeats the
+    /// last estimate).
     pub n_check: usize,
+    /// Number of checked targets behind the estimate: this call's, plus on a settled call those of
+    /// the previous checks of the same setting ([`TuneConfig::n_check_settled`]).
+    pub n_pooled: usize,
     /// Whether the estimate is below the tolerance.
     pub met: bool,
     /// FMM evaluations this call needed.
@@ -197,6 +216,8 @@ pub(crate) struct Tuner {
     failed: Vec<FmmParams>,
     calls: u64,
     last: Option<ErrorEstimate>,
+    /// The checks of the recent calls that accepted the setting `.0`, oldest first.
+    pool: Option<(FmmParams, Vec<PooledCheck>)>,
 }
 
 /// A scene as the tuner sees it.
@@ -220,6 +241,7 @@ impl Tuner {
             failed: Vec::new(),
             calls: 0,
             last: None,
+            pool: None,
         }
     }
 
@@ -243,10 +265,17 @@ impl Tuner {
             return Ok((stats, est));
         }
         self.refresh_counts(kernel, problem);
-        let sample = self.sample(problem.targets.len());
+        let n_targets = problem.targets.len();
+        // A settled call repeats the setting whose checks are pooled: it checks fewer targets.
+        let settled = self.good.filter(|g| self.pool.as_ref().is_some_and(|(p, _)| p == g));
+        let mut size = match settled {
+            Some(_) => self.config.n_check_settled.clamp(1, self.config.n_check.max(1)),
+            None => self.config.n_check,
+        };
         let t0 = Instant::now();
-        let reference = direct_reference(kernel, problem, &sample, self.config.par)?;
-        let t_check = t0.elapsed().as_secs_f64();
+        let mut sample = self.sample(n_targets, size, 0);
+        let mut reference = direct_reference(kernel, problem, &sample, self.config.par)?;
+        let mut t_check = t0.elapsed().as_secs_f64();
         let mut tries = 0;
         loop {
             tries += 1;
@@ -254,21 +283,35 @@ impl Tuner {
             let (stats, risky) = evaluate(params, field);
             self.calibrate_costs(&stats);
             let t1 = Instant::now();
-            let mut est = match self.risky_sample(&risky, problem.targets.len(), tries) {
-                Some(extra) => {
-                    let extra_reference = direct_reference(kernel, problem, &extra, self.config.par)?;
-                    let strata = Strata {
-                        risky: &risky,
-                        n_targets: problem.targets.len(),
-                        extra: &extra,
-                        extra_reference: &extra_reference,
-                    };
-                    stratified_estimate(field, &sample, &reference, &strata, gradient)
-                }
-                None => estimate(field, &sample, &reference, gradient),
+            let mut sums = self.check_sums(kernel, problem, field, (&sample, &reference), &risky, size, tries)?;
+            let mut est = sums.estimate(&risky, n_targets, gradient);
+            let own_fails = est.max() * self.config.accept_margin > self.eps;
+            let previous = match &self.pool {
+                Some((p, old)) if settled == Some(params) && *p == params => &old[..],
+                _ => &[],
             };
+            let mut own = PooledCheck::of(&est, sums.n_uniform);
+            let pooled = own.pooled_with(previous);
+            est.err_u = pooled.err_u;
+            est.err_gradu = pooled.err_gradu;
+            est.n_pooled = pooled.n_pooled;
+            let pooled_fails = est.max() * self.config.accept_margin > self.eps;
+            if size < self.config.n_check && (own_fails || pooled_fails || pooled.n_uniform < self.config.n_check) {
+                // A full check of this evaluation, added to the small one: when the pooled or
+                // the call's own estimate fails (a drift, or a small sample that hit the tail),
+                // before the setting is given up; and when the evaluation is not the settled
+                // setting (a cheaper candidate tried on re-exploration), so has no pool.
+                size = self.config.n_check;
+                sample = self.sample(n_targets, size, 1);
+                reference = direct_reference(kernel, problem, &sample, self.config.par)?;
+                let full = self.check_sums(kernel, problem, field, (&sample, &reference), &risky, size, tries + 16)?;
+                sums = sums.add(&full);
+                est = sums.estimate(&risky, n_targets, gradient);
+                own = PooledCheck::of(&est, sums.n_uniform);
+            }
             est.tries = tries;
-            est.t_check_s = t_check + t1.elapsed().as_secs_f64();
+            t_check += t1.elapsed().as_secs_f64();
+            est.t_check_s = t_check;
             self.record(params, &est, gradient);
             let accepted = est.max() * self.config.accept_margin <= self.eps;
             est.met = est.max() <= self.eps;
@@ -279,11 +322,15 @@ impl Tuner {
                 {
                     self.good = Some(params);
                 }
+                self.pool_add(params, own);
             } else {
                 self.failed.push(params);
                 if self.good == Some(params) {
                     self.good = None;
                 }
+                // A failed check was a full one (a small one that fails is widened above), so
+                // the next candidate is checked on that full sample.
+                self.pool = None;
             }
             if accepted || tries >= self.config.max_tries.max(1) {
                 self.last = Some(est);
@@ -292,28 +339,73 @@ impl Tuner {
         }
     }
 
-    /// Sampled target indices: a fresh seeded draw each call, so repeated calls see new targets.
-    fn sample(&self, n_targets: usize) -> Vec<usize> {
-        let m = self.config.n_check.min(n_targets);
+    /// The check of one evaluation: squared errors at the uniform `sample` (with its direct
+    /// `reference`) and, when the risky set is small enough, at `size / 2` targets drawn from it.
+    #[allow(clippy::too_many_arguments)]
+    fn check_sums<K: Kernel>(
+        &self,
+        kernel: &K,
+        problem: &Problem<'_>,
+        field: &Field,
+        (sample, reference): (&[usize], &Field),
+        risky: &[u32],
+        size: usize,
+        salt: usize,
+    ) -> Result<CheckSums, crate::FmmError> {
+        let gradient = problem.output.has_gradient();
+        Ok(match self.risky_sample(risky, problem.targets.len(), size, salt) {
+            Some(extra) => {
+                let extra_reference = direct_reference(kernel, problem, &extra, self.config.par)?;
+                let strata = Strata {
+                    risky,
+                    extra: &extra,
+                    extra_reference: &extra_reference,
+                };
+                CheckSums::of(field, sample, reference, Some(&strata), gradient)
+            }
+            None => CheckSums::of(field, sample, reference, None, gradient),
+        })
+    }
+
+    /// Adds an accepted check of `params` to the pool (a new pool for a new setting), keeping the
+    /// newest checks that hold at least `n_check` uniform targets.
+    fn pool_add(&mut self, params: FmmParams, check: PooledCheck) {
+        match &mut self.pool {
+            Some((p, list)) if *p == params => list.push(check),
+            _ => self.pool = Some((params, vec![check])),
+        }
+        if let Some((_, list)) = &mut self.pool {
+            let mut total: usize = list.iter().map(|c| c.n_uniform).sum();
+            while list.len() > 1 && total - list[0].n_uniform >= self.config.n_check {
+                total -= list[0].n_uniform;
+                list.remove(0);
+            }
+        }
+    }
+
+    /// `m` sampled target indices: a fresh seeded draw each call (and `salt`), so repeated calls
+    /// see new targets.
+    fn sample(&self, n_targets: usize, m: usize, salt: u64) -> Vec<usize> {
+        let m = m.min(n_targets);
         if m == n_targets {
             return (0..n_targets).collect();
         }
-        let mut rng = SplitMix64::new(0x7013_u64 ^ self.calls.wrapping_mul(0x9E37_79B9));
+        let mut rng = SplitMix64::new(0x7013_u64 ^ self.calls.wrapping_mul(0x9E37_79B9) ^ salt << 48);
         (0..m).map(|_| (rng.next_u64() % n_targets as u64) as usize).collect()
     }
 
-    /// A second sample of `n_check / 2` targets drawn from the risky set (caller's indices,
+    /// A second sample of `size / 2` targets drawn from the risky set (caller's indices,
     /// ascending), when that set is non-empty and at most half of all targets: a larger set is
     /// already well covered by the uniform sample.
-    fn risky_sample(&self, risky: &[u32], n_targets: usize, try_no: usize) -> Option<Vec<usize>> {
+    fn risky_sample(&self, risky: &[u32], n_targets: usize, size: usize, salt: usize) -> Option<Vec<usize>> {
         if risky.is_empty() || 2 * risky.len() > n_targets {
             return None;
         }
-        let m = (self.config.n_check / 2).max(1);
+        let m = (size / 2).max(1);
         if m >= risky.len() {
             return Some(risky.iter().map(|&i| i as usize).collect());
         }
-        let mut rng = SplitMix64::new(0x51A7_u64 ^ self.calls.wrapping_mul(0x9E37_79B9) ^ (try_no as u64) << 40);
+        let mut rng = SplitMix64::new(0x51A7_u64 ^ self.calls.wrapping_mul(0x9E37_79B9) ^ (salt as u64) << 40);
         Some(
             (0..m)
                 .map(|_| risky[(rng.next_u64() % risky.len() as u64) as usize] as usize)
@@ -739,88 +831,156 @@ fn direct_reference<K: Kernel>(
     )
 }
 
-/// The risky stratum of a stratified estimate: the risky targets (ascending), and a sample drawn
+/// The risky stratum of a stratified check: the risky targets (ascending), and a sample drawn
 /// from them with its direct reference.
 struct Strata<'a> {
     risky: &'a [u32],
-    n_targets: usize,
     extra: &'a [usize],
     extra_reference: &'a Field,
 }
 
-/// Relative L2 errors estimated by stratified sampling: Σ‖e‖² over the risky targets R from the
-/// uniform sample's members of R pooled with the extra sample (both uniform over R), Σ‖e‖² over
-/// the rest from the uniform sample's other members, and Σ‖f‖² from the uniform sample:
-///   E ≈ |R| mean_R ‖e‖² + (N − |R|) mean_O ‖e‖²,   F ≈ N mean ‖f‖²,   error = √(E / F).
-/// Each stratum's mean is unbiased, so the estimate targets the same quantity as [`estimate`], but
-/// a tail of large errors inside R, which a uniform sample of a few hundred can miss entirely, is
-/// sampled n_check/2 times.
-fn stratified_estimate(
-    field: &Field,
-    sample: &[usize],
-    reference: &Field,
-    strata: &Strata<'_>,
-    gradient: bool,
-) -> ErrorEstimate {
-    let in_risky = |i: usize| strata.risky.binary_search(&(i as u32)).is_ok();
-    // [risky, other] sums of squared errors and counts; the squared field over the uniform sample.
-    let mut err = [[0.0; 2]; 2];
-    let mut count = [0usize; 2];
-    let mut norm = [0.0; 2];
-    let mut add = |i: usize, reference: &Field, k: usize, uniform: bool| {
-        let s = usize::from(!in_risky(i));
-        if uniform || s == 0 {
-            count[s] += 1;
-            err[0][s] += (field.velocity[i] - reference.velocity[k]).norm_squared();
-            if gradient {
-                err[1][s] += (field.gradient[i] - reference.gradient[k]).norm_squared();
+/// The sums of one check, which checks of the same setting can pool: squared errors and counts
+/// per stratum (0: risky targets, from the uniform sample's members and the extra sample; 1: the
+/// others), and the squared field over the uniform sample.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct CheckSums {
+    /// Σ‖e‖² of [u, ∇u] per stratum.
+    err: [[f64; 2]; 2],
+    count: [usize; 2],
+    /// Σ‖f‖² of [u, ∇u] over the uniform sample.
+    norm: [f64; 2],
+    n_uniform: usize,
+    /// Targets checked (uniform and extra).
+    n_checked: usize,
+    /// Whether the extra risky sample was drawn (else every target counts as "other").
+    stratified: bool,
+}
+
+impl CheckSums {
+    /// The sums of `field` against `reference` at the uniform `sample`, with the risky stratum's
+    /// extra sample when there is one.
+    fn of(field: &Field, sample: &[usize], reference: &Field, strata: Option<&Strata<'_>>, gradient: bool) -> Self {
+        let mut c = CheckSums {
+            stratified: strata.is_some(),
+            n_uniform: sample.len(),
+            n_checked: sample.len() + strata.map_or(0, |s| s.extra.len()),
+            ..CheckSums::default()
+        };
+        let in_risky = |i: usize| strata.is_some_and(|s| s.risky.binary_search(&(i as u32)).is_ok());
+        let mut add = |i: usize, reference: &Field, k: usize, uniform: bool| {
+            let s = usize::from(!in_risky(i));
+            if uniform || s == 0 {
+                c.count[s] += 1;
+                c.err[0][s] += (field.velocity[i] - reference.velocity[k]).norm_squared();
+                if gradient {
+                    c.err[1][s] += (field.gradient[i] - reference.gradient[k]).norm_squared();
+                }
+            }
+            if uniform {
+                c.norm[0] += reference.velocity[k].norm_squared();
+                if gradient {
+                    c.norm[1] += reference.gradient[k].norm_squared();
+                }
+            }
+        };
+        for (k, &i) in sample.iter().enumerate() {
+            add(i, reference, k, true);
+        }
+        if let Some(s) = strata {
+            for (k, &i) in s.extra.iter().enumerate() {
+                add(i, s.extra_reference, k, false);
             }
         }
-        if uniform {
-            norm[0] += reference.velocity[k].norm_squared();
-            if gradient {
-                norm[1] += reference.gradient[k].norm_squared();
+        c
+    }
+
+    /// The sums of two checks of the same evaluation (the same risky set, so the same strata).
+    fn add(mut self, other: &Self) -> Self {
+        debug_assert_eq!(self.stratified, other.stratified);
+        for q in 0..2 {
+            self.norm[q] += other.norm[q];
+            for s in 0..2 {
+                self.err[q][s] += other.err[q][s];
             }
         }
-    };
-    for (k, &i) in sample.iter().enumerate() {
-        add(i, reference, k, true);
+        for s in 0..2 {
+            self.count[s] += other.count[s];
+        }
+        self.n_uniform += other.n_uniform;
+        self.n_checked += other.n_checked;
+        self
     }
-    for (k, &i) in strata.extra.iter().enumerate() {
-        add(i, strata.extra_reference, k, false);
-    }
-    let n_r = strata.risky.len() as f64;
-    let n_o = (strata.n_targets - strata.risky.len()) as f64;
-    let mean = |sum: f64, c: usize| if c > 0 { sum / c as f64 } else { 0.0 };
-    let rel = |q: usize| {
-        let e = n_r * mean(err[q][0], count[0]) + n_o * mean(err[q][1], count[1]);
-        relative_l2(e, strata.n_targets as f64 * mean(norm[q], sample.len()))
-    };
-    ErrorEstimate {
-        err_u: rel(0),
-        err_gradu: gradient.then(|| rel(1)),
-        n_check: sample.len() + strata.extra.len(),
-        ..ErrorEstimate::default()
+
+    /// Relative L2 errors, by stratified sampling over the `risky` targets (ascending) of
+    /// `n_targets` when the check drew the extra risky sample:
+    ///   E ≈ |R| mean_R ‖e‖² + (N − |R|) mean_O ‖e‖²,   F ≈ N mean ‖f‖²,   error = √(E / F).
+    /// Each stratum's mean is unbiased, so the estimate targets the same quantity as a plain
+    /// sample, √(Σ‖e‖² / Σ‖f‖²) over the uniform sample, which it is without the extra sample; but
+    /// a tail of large errors inside R, which a uniform sample of a few hundred can miss entirely,
+    /// is sampled `size / 2` more times.
+    fn estimate(&self, risky: &[u32], n_targets: usize, gradient: bool) -> ErrorEstimate {
+        let mean = |sum: f64, c: usize| if c > 0 { sum / c as f64 } else { 0.0 };
+        let rel = |q: usize| {
+            if self.stratified {
+                let n_r = risky.len() as f64;
+                let n_o = (n_targets - risky.len()) as f64;
+                let e = n_r * mean(self.err[q][0], self.count[0]) + n_o * mean(self.err[q][1], self.count[1]);
+                relative_l2(e, n_targets as f64 * mean(self.norm[q], self.n_uniform))
+            } else {
+                relative_l2(self.err[q][0] + self.err[q][1], self.norm[q])
+            }
+        };
+        ErrorEstimate {
+            err_u: rel(0),
+            err_gradu: gradient.then(|| rel(1)),
+            n_check: self.n_checked,
+            n_pooled: self.n_checked,
+            ..ErrorEstimate::default()
+        }
     }
 }
 
-/// Relative L2 errors of `field` at `sample` against `reference` (one entry per sampled target).
-fn estimate(field: &Field, sample: &[usize], reference: &Field, gradient: bool) -> ErrorEstimate {
-    let rel = relative_l2;
-    let (mut nu, mut du, mut ng, mut dg) = (0.0, 0.0, 0.0, 0.0);
-    for (k, &i) in sample.iter().enumerate() {
-        nu += (field.velocity[i] - reference.velocity[k]).norm_squared();
-        du += reference.velocity[k].norm_squared();
-        if gradient {
-            ng += (field.gradient[i] - reference.gradient[k]).norm_squared();
-            dg += reference.gradient[k].norm_squared();
+/// One accepted check as the pool keeps it: its relative errors and sample sizes. Checks of
+/// different calls see different fields (the cloud moves, the strengths change), so they are
+/// pooled as relative squared errors, ε² ≈ Σ n_c ε_c² / Σ n_c, not as sums of squares, which would
+/// let a call with a larger field hide the errors of one with a smaller field.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct PooledCheck {
+    err_u: f64,
+    err_gradu: Option<f64>,
+    /// Uniform targets (the weight).
+    n_uniform: usize,
+    /// Targets checked, uniform and risky.
+    n_pooled: usize,
+}
+
+impl PooledCheck {
+    fn of(est: &ErrorEstimate, n_uniform: usize) -> Self {
+        Self {
+            err_u: est.err_u,
+            err_gradu: est.err_gradu,
+            n_uniform,
+            n_pooled: est.n_pooled,
         }
     }
-    ErrorEstimate {
-        err_u: rel(nu, du),
-        err_gradu: gradient.then(|| rel(ng, dg)),
-        n_check: sample.len(),
-        ..ErrorEstimate::default()
+
+    /// This check averaged with `older` ones (weights: uniform sample sizes).
+    fn pooled_with(&self, older: &[PooledCheck]) -> Self {
+        let all = || std::iter::once(self).chain(older);
+        let w: f64 = all().map(|c| c.n_uniform as f64).sum();
+        let mean = |f: &dyn Fn(&PooledCheck) -> f64| {
+            if w > 0.0 {
+                (all().map(|c| c.n_uniform as f64 * f(c).powi(2)).sum::<f64>() / w).sqrt()
+            } else {
+                f(self)
+            }
+        };
+        Self {
+            err_u: mean(&|c| c.err_u),
+            err_gradu: self.err_gradu.map(|_| mean(&|c| c.err_gradu.unwrap_or(0.0))),
+            n_uniform: all().map(|c| c.n_uniform).sum(),
+            n_pooled: all().map(|c| c.n_pooled).sum(),
+        }
     }
 }
 
@@ -868,12 +1028,11 @@ mod tests {
         };
         let strata = Strata {
             risky: &risky,
-            n_targets: n,
             extra: &extra,
             extra_reference: &extra_reference,
         };
-        let got = stratified_estimate(&field, &all, &reference, &strata, true);
-        let plain = estimate(&field, &all, &reference, true);
+        let got = CheckSums::of(&field, &all, &reference, Some(&strata), true).estimate(&risky, n, true);
+        let plain = CheckSums::of(&field, &all, &reference, None, true).estimate(&risky, n, true);
         // Same sums in a different order: a few ulps.
         assert!(
             (got.err_u / plain.err_u - 1.0).abs() < 1e-12,
@@ -884,6 +1043,31 @@ mod tests {
         let (g, p) = (got.err_gradu.unwrap_or(0.0), plain.err_gradu.unwrap_or(1.0));
         assert!((g / p - 1.0).abs() < 1e-12, "{g} vs {p}");
         assert_eq!(got.n_check, n + risky.len());
+        // Two checks of one evaluation add up: the same estimates from twice the targets.
+        let once = CheckSums::of(&field, &all, &reference, Some(&strata), true);
+        let twice = once.add(&once).estimate(&risky, n, true);
+        assert!((twice.err_u / got.err_u - 1.0).abs() < 1e-12 && twice.n_pooled == 2 * got.n_pooled);
+    }
+
+    /// Pooled checks average relative squared errors by sample size: a check of a field 10⁶×
+    /// weaker counts as much as its sample size says, not by its field's norm.
+    #[test]
+    fn pooled_checks_average_relative_errors() {
+        let check = |e: f64, n: usize| PooledCheck {
+            err_u: e,
+            err_gradu: Some(2.0 * e),
+            n_uniform: n,
+            n_pooled: n + n / 2,
+        };
+        let new = check(4e-3, 128);
+        let old = [check(1e-3, 512), check(1e-3, 128)];
+        let p = new.pooled_with(&old);
+        // √((128·16 + 640·1)/768)·1e-3 = √(2688/768)·1e-3 = 1.8708e-3.
+        let want = (2688.0f64 / 768.0).sqrt() * 1e-3;
+        assert!((p.err_u / want - 1.0).abs() < 1e-14, "{}", p.err_u);
+        assert!((p.err_gradu.unwrap_or(0.0) / (2.0 * want) - 1.0).abs() < 1e-14);
+        assert_eq!((p.n_uniform, p.n_pooled), (768, 1152));
+        assert_eq!(new.pooled_with(&[]), new);
     }
 
     #[test]

@@ -107,6 +107,95 @@ fn choice_is_reused_and_estimates_follow_the_cloud() {
     assert_eq!(chosen[2], chosen[3], "{chosen:?}");
 }
 
+/// Settled calls (the setting of the previous checked call repeated) check 128 targets and pool
+/// them with the previous checks of that setting. Over the distributions and core sizes at
+/// ε = 1e-3 and 1e-6, four calls on one cloud: every call's true error (all targets, full direct
+/// sum) is within ε with no margin of its own, and the settled calls check at most 128 + 64
+/// targets while their estimates rest on at least 512.
+#[test]
+fn settled_calls_check_fewer_targets_and_still_meet_the_tolerance() {
+    let n = 4000;
+    let mut settled_calls = 0;
+    for dist in [Distribution::Uniform, Distribution::Helix, Distribution::Sheet] {
+        let c = cloud_with(dist, n, 11, Strengths::Smooth);
+        let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
+        for sigma_over_h in [0.5, 1.0, 4.0] {
+            let kernel = Gaussian::new(sigma_over_h * c.h()).expect("valid");
+            let exact = exact_field(&kernel, &sources);
+            for eps in [1e-3, 1e-6] {
+                let mut fmm = Fmm::with_tolerance(kernel, eps).expect("valid");
+                let mut previous = None;
+                for call in 0..4 {
+                    let (field, stats) = fmm
+                        .evaluate(&sources, Targets::Sources, Output::VelocityGradient)
+                        .expect("valid");
+                    let est = stats.estimate.expect("estimate");
+                    let eu = rel_l2_vec(&field.velocity, &exact.velocity);
+                    let eg = rel_l2_mat(&field.gradient, &exact.gradient);
+                    let label = format!(
+                        "{} σ/h {sigma_over_h} ε {eps:e} call {call}: {:?}: true {eu:.2e} / {eg:.2e}, {est:?}",
+                        dist.name(),
+                        stats.params
+                    );
+                    assert!(eu <= eps && eg <= eps, "{label}");
+                    if previous == Some(stats.params) && est.tries == 1 && est.n_check <= 192 {
+                        settled_calls += 1;
+                        assert!(est.n_pooled >= 512, "{label}");
+                    }
+                    previous = Some(stats.params);
+                }
+            }
+        }
+    }
+    // 18 evaluators × 3 later calls: most of them settle (a re-exploration or a widened check
+    // takes a call out of this count, so it is not all 54).
+    println!("{settled_calls} of 54 later calls settled");
+    assert!(settled_calls >= 27, "{settled_calls} settled calls");
+}
+
+/// A settled setting whose error grows: three calls with smooth strengths settle on a setting
+/// (at N = 4000, ε = 1e-3: p 9, θ 0.7, true ∇u error 4.8e-4), then white-noise strengths on the
+/// same points, whose error at that setting is 2.2e-3. Pooled with the earlier checks the
+/// estimate would average part of the jump away; the call's own 128-target estimate sees it, the
+/// evaluation is checked in full and the setting given up. The call must meet ε (true error,
+/// all targets, no margin).
+#[test]
+fn a_settled_setting_is_rechecked_when_the_error_grows() {
+    let c = cloud_with(Distribution::Uniform, 4000, 12, Strengths::Smooth);
+    let noisy = cloud_with(Distribution::Uniform, 4000, 12, Strengths::Random);
+    assert_eq!(c.positions, noisy.positions);
+    let kernel = Gaussian::new(c.h()).expect("valid");
+    let eps = 1e-3;
+    let mut fmm = Fmm::with_tolerance(kernel, eps).expect("valid");
+    let smooth = Sources::new(&c.positions).with_vortex(&c.alpha);
+    let mut settled = None;
+    for _ in 0..3 {
+        let (_, stats) = fmm
+            .evaluate(&smooth, Targets::Sources, Output::VelocityGradient)
+            .expect("valid");
+        settled = Some(stats.params);
+    }
+    let random = Sources::new(&noisy.positions).with_vortex(&noisy.alpha);
+    let exact = exact_field(&kernel, &random);
+    let (field, stats) = fmm
+        .evaluate(&random, Targets::Sources, Output::VelocityGradient)
+        .expect("valid");
+    let eu = rel_l2_vec(&field.velocity, &exact.velocity);
+    let eg = rel_l2_mat(&field.gradient, &exact.gradient);
+    let est = stats.estimate.expect("estimate");
+    let label = format!(
+        "{:?} after {settled:?}: true {eu:.2e} / {eg:.2e}, {est:?}",
+        stats.params
+    );
+    assert!(eu <= eps && eg <= eps, "{label}");
+    // The jump was seen: more than the settled call's 128 + 64 targets were checked, or the
+    // setting changed.
+    assert!(
+        est.n_check > 192 || est.tries > 1 || Some(stats.params) != settled,
+        "{label}"
+    );
+}
+
 #[test]
 fn tolerance_mode_with_images_meets_the_tolerance() {
     let c = cloud_with(Distribution::Sheet, 2000, 5, Strengths::Smooth);

@@ -347,6 +347,7 @@ fn stats_dict<'py>(py: Python<'py>, s: &Stats) -> PyResult<Bound<'py, PyDict>> {
         d.set_item("est_err_gradu", e.err_gradu)?;
         d.set_item("est_met", e.met)?;
         d.set_item("est_n_check", e.n_check)?;
+        d.set_item("est_n_pooled", e.n_pooled)?;
         d.set_item("est_tries", e.tries)?;
     }
     Ok(d)
