@@ -6,7 +6,9 @@
 //! a markdown table (best fixed setting meeting ε against tolerance mode's choice) and a PNG of error
 //! against time with the Pareto front per N. Value: the worst ratio of tolerance mode's time (after
 //! the choice has settled, the last of its calls) to the best fixed setting meeting ε; goal ≤ 1.5,
-//! and every tolerance-mode result must meet ε.
+//! and every tolerance-mode result must meet ε. At N = 1e4 both times are medians of 5 (five
+//! evaluations per fixed setting; tolerance mode's calls 3 to 7), since single timings there
+//! scatter by up to 2×.
 
 use std::fmt::Write as _;
 
@@ -24,6 +26,11 @@ struct Group {
     settings: Vec<(usize, f64, usize)>,
     eps: Vec<f64>,
     calls: usize,
+    /// Timings per setting whose median is reported (fixed settings: repeated evaluations;
+    /// tolerance mode: that many settled calls after `calls`). At N = 1e4 an evaluation takes
+    /// 0.02–0.6 s and single timings scatter by up to 2× on this machine, so the best of 45
+    /// single timings would be a lucky one.
+    repeats: usize,
 }
 
 fn grid(orders: &[usize], thetas: &[f64], leaf: impl Fn(usize) -> usize) -> Vec<(usize, f64, usize)> {
@@ -46,6 +53,7 @@ fn plan(quick: bool, n_max: Option<usize>) -> Vec<Group> {
                 settings: grid(&[4, 8, 12], &[0.4, 0.6], |_| 64),
                 eps: vec![1e-3, 1e-6],
                 calls: 2,
+                repeats: 1,
             });
         }
         return groups;
@@ -61,6 +69,7 @@ fn plan(quick: bool, n_max: Option<usize>) -> Vec<Group> {
                 }),
                 eps: vec![1e-3, 1e-6, 1e-9],
                 calls: 3,
+                repeats: 5,
             });
         }
     }
@@ -81,6 +90,7 @@ fn plan(quick: bool, n_max: Option<usize>) -> Vec<Group> {
             }),
             eps: vec![1e-3, 1e-6, 1e-9],
             calls: 3,
+            repeats: 1,
         });
     }
     for dist in [Distribution::Uniform, Distribution::Helix] {
@@ -97,6 +107,7 @@ fn plan(quick: bool, n_max: Option<usize>) -> Vec<Group> {
             ],
             eps: vec![1e-3, 1e-6],
             calls: 2,
+            repeats: 1,
         });
     }
     groups.retain(|g| n_max.is_none_or(|m| g.n <= m));
@@ -175,9 +186,13 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 ..FmmParams::default()
             })
             .map_err(|e| e.to_string())?;
-            let stats = fmm
-                .evaluate_into(&sources, Targets::Sources, Output::VelocityGradient, &mut field)
-                .map_err(|e| e.to_string())?;
+            let mut times = Vec::new();
+            for _ in 0..g.repeats.max(1) {
+                let stats = fmm
+                    .evaluate_into(&sources, Targets::Sources, Output::VelocityGradient, &mut field)
+                    .map_err(|e| e.to_string())?;
+                times.push(stats.t_total_s);
+            }
             rows.push(Row {
                 n: g.n,
                 dist: g.dist.name(),
@@ -187,7 +202,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 order,
                 theta,
                 leaf,
-                t_s: stats.t_total_s,
+                t_s: median(&mut times),
                 err: check.errors(&field),
                 est: None,
                 first_t_s: None,
@@ -199,14 +214,19 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 .map_err(|e| e.to_string())?;
             let mut first = None;
             let mut last = None;
-            for _ in 0..g.calls {
+            let mut settled_times = Vec::new();
+            for call in 0..g.calls + g.repeats.max(1) - 1 {
                 let stats = tuned
                     .evaluate_into(&sources, Targets::Sources, Output::VelocityGradient, &mut field)
                     .map_err(|e| e.to_string())?;
                 first.get_or_insert(stats.t_total_s);
+                if call + 1 >= g.calls {
+                    settled_times.push(stats.t_total_s);
+                }
                 last = Some(stats);
             }
-            let stats = last.ok_or("no tolerance-mode call")?;
+            let mut stats = last.ok_or("no tolerance-mode call")?;
+            stats.t_total_s = median(&mut settled_times);
             let err = check.errors(&field);
             worst_err_over_eps = worst_err_over_eps.max(worst(err) / eps);
             let best = rows
@@ -298,4 +318,17 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
         "threads": rayon::current_num_threads(),
         "comparisons": comparisons,
     }))
+}
+
+/// The median of `v` (the mean of the middle two for an even count).
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
