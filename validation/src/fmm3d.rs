@@ -122,15 +122,13 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             let entry = match best {
                 Some(&(s, t, e)) => {
-                    let one_thread = if n <= 100_000 {
-                        let pool = rayon::ThreadPoolBuilder::new()
-                            .num_threads(1)
-                            .build()
-                            .map_err(|e| e.to_string())?;
-                        Some(pool.install(|| time_setting(Singular, &sources, s, &check))?.0)
-                    } else {
-                        None
-                    };
+                    // FMM3D's PyPI wheel runs on one thread, so ours on one thread is the
+                    // per-core comparison (at N = 1e6 too: ≈ 2 min more in all).
+                    let pool = rayon::ThreadPoolBuilder::new()
+                        .num_threads(1)
+                        .build()
+                        .map_err(|e| e.to_string())?;
+                    let one_thread = Some(pool.install(|| time_setting(Singular, &sources, s, &check))?.0);
                     let gaussian = Gaussian::new(c.h()).map_err(|e| e.to_string())?;
                     // The Gaussian field differs from the singular one (its ∇u most of all), so its
                     // error is measured against its own direct sum on the same targets.
