@@ -6,7 +6,7 @@
 //! codes' errors are measured against the same direct sum on the same sampled targets. For each
 //! FMM3D ε, our cheapest setting of a small grid whose achieved error (max of u, ∇u) is at most
 //! FMM3D's achieved error is its match; we report both times, their ratio, our 1-thread time at that
-//! setting where N ≤ 1e5 (FMM3D's PyPI wheel runs on one thread), and our Gaussian-kernel time (σ = h)
+//! setting (FMM3D's PyPI wheel runs on one thread), and our Gaussian-kernel time (σ = h)
 //! at the same setting. Value: the largest time ratio (ours / FMM3D's) at the largest N; goal < 1.
 
 use serde_json::{Value, json};
