@@ -329,8 +329,11 @@ impl Tuner {
                     self.good = None;
                 }
                 // A failed check was a full one (a small one that fails is widened above), so
-                // the next candidate is checked on that full sample.
-                self.pool = None;
+                // the next candidate is checked on that full sample. A failed re-exploration
+                // leaves the settled setting's pool alone.
+                if self.pool.as_ref().is_some_and(|(p, _)| *p == params) {
+                    self.pool = None;
+                }
             }
             if accepted || tries >= self.config.max_tries.max(1) {
                 self.last = Some(est);
