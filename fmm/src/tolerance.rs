@@ -15,7 +15,14 @@
 //!   real P2P and M2L kernels on this machine.
 //! * **Control.** The cheapest candidate whose predicted error is below ε/`choose_margin` is run; the
 //!   result is accepted when the sampled error is below ε/`accept_margin`, otherwise the model is
-//!   refitted and the next candidate run (at most `max_tries`). The choice is kept for the next call
+//!   refitted and the next candidate run (at most `max_tries`). Both margins are 2: the accept
+//!   margin covers the sampled estimate's error (the trade study's own 500-target errors were
+//!   up to 1.7× the estimate), and a choice aimed lower than the acceptance test only buys a more
+//!   accurate, slower setting (ε/3 cost up to 2.9× the best fixed setting at N = 10⁴;
+//!   validation/README.md). After a
+//!   failed try the model's predictions are scaled for the rest of the call by the factor it
+//!   missed by, so a sudden rise of the error is met in one more try rather than one order at a
+//!   time. The choice is kept for the next call
 //!   (time steps of a slowly changing cloud), re-explored when a cheaper candidate is predicted to
 //!   suffice and recounted when the numbers of sources or targets change by more than 25 %.
 //! * **Settled calls.** A call that repeats the setting the previous checked call accepted checks
@@ -95,7 +102,7 @@ impl Default for TuneConfig {
         Self {
             n_check: 512,
             n_check_settled: 128,
-            choose_margin: 3.0,
+            choose_margin: 2.0,
             accept_margin: 2.0,
             max_tries: 4,
             check_every: 1,
@@ -218,6 +225,10 @@ pub(crate) struct Tuner {
     last: Option<ErrorEstimate>,
     /// The checks of the recent calls that accepted the setting `.0`, oldest first.
     pool: Option<(FmmParams, Vec<PooledCheck>)>,
+    /// Factor (≥ 1) on the model's predictions for the rest of the current call: after a failed
+    /// try, the refitted model times `bias` reproduces that try's sampled error, so the next
+    /// candidate is chosen as if the model erred everywhere as it did there.
+    bias: f64,
 }
 
 /// A scene as the tuner sees it.
@@ -242,6 +253,7 @@ impl Tuner {
             calls: 0,
             last: None,
             pool: None,
+            bias: 1.0,
         }
     }
 
@@ -265,6 +277,7 @@ impl Tuner {
             return Ok((stats, est));
         }
         self.refresh_counts(kernel, problem);
+        self.bias = 1.0;
         let n_targets = problem.targets.len();
         // A settled call repeats the setting whose checks are pooled: it checks fewer targets.
         let settled = self.good.filter(|g| self.pool.as_ref().is_some_and(|(p, _)| p == g));
@@ -324,6 +337,13 @@ impl Tuner {
                 }
                 self.pool_add(params, own);
             } else {
+                // A drift (new strengths, a changed cloud) can put the error far above a fit
+                // that still averages the earlier calls' checks; without the bias the next tries
+                // would creep up one order at a time and could run out (`max_tries`).
+                let predicted = self.predict(params.order, params.theta, gradient);
+                if predicted > 0.0 && est.max() > predicted {
+                    self.bias *= est.max() / predicted;
+                }
                 self.failed.push(params);
                 if self.good == Some(params) {
                     self.good = None;
@@ -460,7 +480,7 @@ impl Tuner {
             let (ag, bg) = self.fit(1);
             e = e.max((ag + bg * x).exp());
         }
-        e
+        e * self.bias
     }
 
     /// The cheapest candidate predicted to meet ε / choose_margin (the most accurate one if none).

@@ -158,7 +158,7 @@ fn settled_calls_check_fewer_targets_and_still_meet_the_tolerance() {
 /// same points, whose error at that setting is 2.2e-3. Pooled with the earlier checks the
 /// estimate would average part of the jump away; the call's own 128-target estimate sees it, the
 /// evaluation is checked in full and the setting given up. The call must meet ε (true error,
-/// all targets, no margin).
+/// all targets, no margin), in at most 3 tries.
 #[test]
 fn a_settled_setting_is_rechecked_when_the_error_grows() {
     let c = cloud_with(Distribution::Uniform, 4000, 12, Strengths::Smooth);
@@ -194,6 +194,12 @@ fn a_settled_setting_is_rechecked_when_the_error_grows() {
         est.n_check > 192 || est.tries > 1 || Some(stats.params) != settled,
         "{label}"
     );
+    // After the failed try the model's predictions carry the factor by which it missed there
+    // (`Tuner::bias`), so the next candidate is chosen with the error level the check saw: 2
+    // tries here (true 3.6e-4 / ε = 1e-3). Without it the fit, still averaging the smooth calls'
+    // checks, crept up one setting per try and used all 4 (returning 1.0e-3 with ε/2 as the
+    // choice target). One try more than measured allows for the model's slope being off.
+    assert!(est.tries <= 3, "{label}");
 }
 
 #[test]
