@@ -19,7 +19,8 @@
 //!   margin covers the sampled estimate's error (the trade study's own 500-target errors were
 //!   up to 1.7× the estimate), and a choice aimed lower than the acceptance test only buys a more
 //!   accurate, slower setting (ε/3 cost up to 2.9× the best fixed setting at N = 10⁴;
-//!   validation/README.md). After a
+//!   validation/README.md). A candidate replacing an accepted setting must be predicted below
+//!   ε/3 (`REEXPLORE_MARGIN`), since a failed re-exploration costs a second evaluation. After a
 //!   failed try the model's predictions are scaled for the rest of the call by the factor it
 //!   missed by, so a sudden rise of the error is met in one more try rather than one order at a
 //!   time. The choice is kept for the next call
@@ -150,6 +151,12 @@ const B_RANGE: (f64, f64) = (0.4, 2.0);
 const RECORDS_KEPT: usize = 12;
 /// A cheaper candidate replaces the accepted setting only below this fraction of its cost.
 const SWITCH_GAIN: f64 = 0.85;
+/// While an accepted setting exists, a candidate replacing it must be predicted below
+/// ε / (`choose_margin` · REEXPLORE_MARGIN). A failed re-exploration costs a whole second
+/// evaluation in that call, a successful one saves 15–50 %; at N = 1e5, uniform, σ = h, 1e-3, ε/2
+/// made three calls in a row try a cheaper setting that failed (10, 0.7 at 2× the predicted
+/// error, then 8, 0.6 just above ε/2).
+const REEXPLORE_MARGIN: f64 = 1.5;
 const FLOOR: f64 = 1e-16;
 
 /// One measured evaluation.
@@ -483,9 +490,13 @@ impl Tuner {
         e * self.bias
     }
 
-    /// The cheapest candidate predicted to meet ε / choose_margin (the most accurate one if none).
+    /// The cheapest candidate predicted to meet ε / choose_margin (ε / (choose_margin ·
+    /// [`REEXPLORE_MARGIN`]) to replace an accepted setting; the most accurate one if none).
     fn choose(&self, gradient: bool, max_depth: usize) -> FmmParams {
-        let target = self.eps / self.config.choose_margin;
+        let target = match self.good {
+            Some(_) => self.eps / (self.config.choose_margin * REEXPLORE_MARGIN),
+            None => self.eps / self.config.choose_margin,
+        };
         let mut best: Option<(f64, FmmParams)> = None;
         for c in &self.counts {
             for order in 0..=MAX_ORDER {

@@ -116,6 +116,7 @@ fn choice_is_reused_and_estimates_follow_the_cloud() {
 fn settled_calls_check_fewer_targets_and_still_meet_the_tolerance() {
     let n = 4000;
     let mut settled_calls = 0;
+    let mut retried_calls = 0;
     for dist in [Distribution::Uniform, Distribution::Helix, Distribution::Sheet] {
         let c = cloud_with(dist, n, 11, Strengths::Smooth);
         let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
@@ -138,6 +139,9 @@ fn settled_calls_check_fewer_targets_and_still_meet_the_tolerance() {
                         stats.params
                     );
                     assert!(eu <= eps && eg <= eps, "{label}");
+                    if call > 0 && est.tries > 1 {
+                        retried_calls += 1;
+                    }
                     if previous == Some(stats.params) && est.tries == 1 && est.n_check <= 192 {
                         settled_calls += 1;
                         assert!(est.n_pooled >= 512, "{label}");
@@ -149,8 +153,15 @@ fn settled_calls_check_fewer_targets_and_still_meet_the_tolerance() {
     }
     // 18 evaluators × 3 later calls: most of them settle (a re-exploration or a widened check
     // takes a call out of this count, so it is not all 54).
-    println!("{settled_calls} of 54 later calls settled");
+    println!("{settled_calls} of 54 later calls settled, {retried_calls} needed a second evaluation");
     assert!(settled_calls >= 27, "{settled_calls} settled calls");
+    // A later call that re-explores a cheaper candidate and fails pays for a second evaluation.
+    // Measured: 8 of 54 with the stricter re-exploration target (`REEXPLORE_MARGIN` = 1.5 in
+    // fmm/src/tolerance.rs), 14 when re-exploring at the first choice's ε/2; 11 separates them.
+    assert!(
+        retried_calls <= 11,
+        "{retried_calls} later calls needed a second evaluation"
+    );
 }
 
 /// A settled setting whose error grows: three calls with smooth strengths settle on a setting
