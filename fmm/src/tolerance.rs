@@ -20,7 +20,9 @@
 //!   up to 1.7× the estimate), and a choice aimed lower than the acceptance test only buys a more
 //!   accurate, slower setting (ε/3 cost up to 2.9× the best fixed setting at N = 10⁴;
 //!   validation/README.md). A candidate replacing an accepted setting must be predicted below
-//!   ε/3 (`REEXPLORE_MARGIN`), since a failed re-exploration costs a second evaluation. After a
+//!   ε/3 (`REEXPLORE_MARGIN`), since a failed re-exploration costs a second evaluation, and it
+//!   replaces it only when its check passes below ε/3 too (its result is returned either way);
+//!   no prediction falls below an error measured at the same order and θ. After a
 //!   failed try the model's predictions are scaled for the rest of the call by the factor it
 //!   missed by, so a sudden rise of the error is met in one more try rather than one order at a
 //!   time. The choice is kept for the next call
@@ -336,18 +338,29 @@ impl Tuner {
             let accepted = est.max() * self.config.accept_margin <= self.eps;
             est.met = est.max() <= self.eps;
             if accepted {
-                if self
-                    .good
-                    .is_none_or(|g| self.cost_of(&g, gradient) >= self.cost_of(&params, gradient))
-                {
+                // A candidate replaces the accepted setting only when it passes as clearly as it
+                // was predicted to (below ε/3): one at the edge of ε/2 would fail a later call's
+                // fresh sample about every other time, at the price of a second evaluation each
+                // (seen at N = 1e5, uniform, σ = h, 1e-3: 8, 0.6 at 4.8e-4, then 5.6e-4). Its
+                // result is returned all the same: it met the acceptance test.
+                let clear = est.max() * self.config.accept_margin * REEXPLORE_MARGIN <= self.eps;
+                let adopt = match self.good {
+                    None => true,
+                    Some(g) if g == params => true,
+                    Some(g) => clear && self.cost_of(&g, gradient) >= self.cost_of(&params, gradient),
+                };
+                if adopt {
                     self.good = Some(params);
+                    self.pool_add(params, own);
+                } else {
+                    // Not re-explored again: its error is now known to be at the edge.
+                    self.failed.push(params);
                 }
-                self.pool_add(params, own);
             } else {
                 // A drift (new strengths, a changed cloud) can put the error far above a fit
                 // that still averages the earlier calls' checks; without the bias the next tries
                 // would creep up one order at a time and could run out (`max_tries`).
-                let predicted = self.predict(params.order, params.theta, gradient);
+                let predicted = self.model(params.order, params.theta, gradient);
                 if predicted > 0.0 && est.max() > predicted {
                     self.bias *= est.max() / predicted;
                 }
@@ -479,7 +492,8 @@ impl Tuner {
         (my - b * mx, b)
     }
 
-    fn predict(&self, order: usize, theta: f64, gradient: bool) -> f64 {
+    /// The fitted model's error at (order, θ), times the current call's [`bias`](Self::bias).
+    fn model(&self, order: usize, theta: f64, gradient: bool) -> f64 {
         let x = model_x(order, theta);
         let (au, bu) = self.fit(0);
         let mut e = (au + bu * x).exp();
@@ -488,6 +502,27 @@ impl Tuner {
             e = e.max((ag + bg * x).exp());
         }
         e * self.bias
+    }
+
+    /// The predicted error at (order, θ): the model, but never below an error measured at the
+    /// same order and θ among the recent records (the leaf size hardly changes the error, and a
+    /// straight-line fit through several settings can pass below one of them: at N = 1e5 it
+    /// predicted 8, 0.6 below ε/3 right after a check had measured it at ε/2).
+    fn predict(&self, order: usize, theta: f64, gradient: bool) -> f64 {
+        let x = model_x(order, theta);
+        let measured = self
+            .records
+            .iter()
+            .filter(|r| (r.x - x).abs() <= 1e-12 * x.abs().max(1.0))
+            .map(|r| {
+                if gradient && r.has_gradient {
+                    r.ln_err[0].max(r.ln_err[1])
+                } else {
+                    r.ln_err[0]
+                }
+            })
+            .fold(f64::NEG_INFINITY, f64::max);
+        self.model(order, theta, gradient).max(measured.exp())
     }
 
     /// The cheapest candidate predicted to meet ε / choose_margin (ε / (choose_margin ·
@@ -1132,5 +1167,34 @@ mod tests {
         assert!((a + 1.0).abs() < 1e-12 && (b - 1.2).abs() < 1e-12, "{a} {b}");
         let (a, b) = t.fit(1);
         assert!((a - 0.5).abs() < 1e-12 && (b - 0.9).abs() < 1e-12, "{a} {b}");
+    }
+
+    #[test]
+    fn prediction_is_never_below_a_measurement_of_the_same_setting() {
+        // Three settings on the line ln ε = −4 + x and one, (8, 0.6), measured 5× above it: the
+        // least-squares line passes below that measurement, the prediction must not.
+        let mut t = Tuner::new(1e-3, TuneConfig::default());
+        let push = |t: &mut Tuner, p: usize, theta: f64, above: f64| {
+            let x = model_x(p, theta);
+            let ln = -4.0 + x + above.ln();
+            t.records.push(Record {
+                x,
+                ln_err: [ln - 1.0, ln],
+                has_gradient: true,
+            });
+        };
+        for (p, theta) in [(4, 0.5), (10, 0.4), (12, 0.7)] {
+            push(&mut t, p, theta, 1.0);
+        }
+        push(&mut t, 8, 0.6, 5.0);
+        let measured = (-4.0 + model_x(8, 0.6)).exp() * 5.0;
+        assert!(t.model(8, 0.6, true) < 0.9 * measured, "the fit should pass below");
+        let got = t.predict(8, 0.6, true);
+        assert!((got / measured - 1.0).abs() < 1e-12, "{got:e} vs {measured:e}");
+        // Velocity only: the floor is the velocity's own measurement (e times lower here).
+        let got_u = t.predict(8, 0.6, false);
+        assert!(got_u >= measured / std::f64::consts::E * (1.0 - 1e-12), "{got_u:e}");
+        // Other settings keep the model.
+        assert_eq!(t.predict(9, 0.6, true), t.model(9, 0.6, true));
     }
 }

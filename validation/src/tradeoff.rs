@@ -2,7 +2,8 @@
 //!
 //! For each group (N, distribution, σ/h) the case evaluates u + ∇u with the Gaussian kernel at a grid
 //! of fixed (order, θ, leaf) settings and in tolerance mode at ε = 1e-3, 1e-6, 1e-9, measuring every
-//! error against the direct sum on the same random sample of targets. It writes a CSV of every run,
+//! error against the direct sum at the same targets (all of them up to N = 1e5, a random sample of
+//! 500 beyond: [`check_size`]). It writes a CSV of every run,
 //! a markdown table (best fixed setting meeting ε against tolerance mode's choice) and a PNG of error
 //! against time with the Pareto front per N. Value: the worst ratio of tolerance mode's time (after
 //! the choice has settled, the last of its calls) to the best fixed setting meeting ε; goal ≤ 1.5,
@@ -31,6 +32,19 @@ struct Group {
     /// 0.02–0.6 s and single timings scatter by up to 2× on this machine, so the best of 45
     /// single timings would be a lucky one.
     repeats: usize,
+}
+
+/// Targets at which every run's error is measured: all of them up to N = 1e5 (the reference
+/// costs N² pair evaluations once per group, ≤ 40 s), 500 random ones beyond. A sample misses the
+/// heavy tails of the per-target error (a few targets carrying most of the norm, see
+/// fmm/src/tolerance.rs), which would make both the best fixed setting and tolerance mode's
+/// achieved error look better than they are.
+fn check_size(quick: bool, n: usize) -> usize {
+    match (quick, n) {
+        (true, _) => 200,
+        (false, n) if n <= 100_000 => n,
+        _ => 500,
+    }
 }
 
 fn grid(orders: &[usize], thetas: &[f64], leaf: impl Fn(usize) -> usize) -> Vec<(usize, f64, usize)> {
@@ -174,7 +188,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
         let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
         let sigma = g.sigma_over_h * c.h();
         let kernel = Gaussian::new(sigma).map_err(|e| e.to_string())?;
-        let check = Check::new(&kernel, &sources, &c.positions, if quick { 200 } else { 500 }, 99)?;
+        let check = Check::new(&kernel, &sources, &c.positions, check_size(quick, g.n), 99)?;
         let mut rows = Vec::new();
         let mut fmm = Fmm::new(kernel, FmmParams::default()).map_err(|e| e.to_string())?;
         let mut field = Field::default();
