@@ -1195,6 +1195,6 @@ mod tests {
         let got_u = t.predict(8, 0.6, false);
         assert!(got_u >= measured / std::f64::consts::E * (1.0 - 1e-12), "{got_u:e}");
         // Other settings keep the model.
-        assert_eq!(t.predict(9, 0.6, true), t.model(9, 0.6, true));
+        assert!(t.predict(9, 0.6, true).to_bits() == t.model(9, 0.6, true).to_bits());
     }
 }
