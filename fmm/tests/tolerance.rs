@@ -4,11 +4,22 @@
 //! reused across calls.
 
 use vortex_fmm::testing::{Distribution, Strengths, cloud_with, rel_l2_mat, rel_l2_vec};
-use vortex_fmm::{Field, Fmm, Gaussian, Images, Output, Par, Sources, Targets, Vec3, direct};
+use vortex_fmm::{Field, Fmm, Gaussian, Images, Output, Par, Sources, Stats, Targets, Vec3, direct};
 
 /// The direct-sum u and ∇u at the sources themselves: the reference of every test here.
 fn exact_field(kernel: &Gaussian, sources: &Sources<'_>) -> Field {
     direct::evaluate(kernel, sources, Targets::Sources, Output::VelocityGradient, Par::Rayon).expect("valid")
+}
+
+/// One tolerance-mode evaluation of u + ∇u at the sources, with its true relative L2 errors
+/// (u, ∇u) over all targets against `exact`.
+fn evaluate_with_true_errors(fmm: &mut Fmm<Gaussian>, sources: &Sources<'_>, exact: &Field) -> (Stats, f64, f64) {
+    let (field, stats) = fmm
+        .evaluate(sources, Targets::Sources, Output::VelocityGradient)
+        .expect("valid");
+    let eu = rel_l2_vec(&field.velocity, &exact.velocity);
+    let eg = rel_l2_mat(&field.gradient, &exact.gradient);
+    (stats, eu, eg)
 }
 
 /// Every combination of the list (27 cases at N = 4000, on two seeds). The engine accepts a
@@ -31,11 +42,7 @@ fn achieved_error_is_within_tolerance_over_distributions_and_core_sizes() {
             for eps in [1e-3, 1e-6, 1e-9] {
                 let mut fmm =
                     Fmm::with_tolerance(Gaussian::new(sigma_over_h * c.h()).expect("valid"), eps).expect("valid");
-                let (field, stats) = fmm
-                    .evaluate(&sources, Targets::Sources, Output::VelocityGradient)
-                    .expect("valid");
-                let eu = rel_l2_vec(&field.velocity, &exact.velocity);
-                let eg = rel_l2_mat(&field.gradient, &exact.gradient);
+                let (stats, eu, eg) = evaluate_with_true_errors(&mut fmm, &sources, &exact);
                 let est = stats.estimate.expect("tolerance mode reports an estimate");
                 let label = format!(
                     "{} σ/h {sigma_over_h} ε {eps:e}: p {} θ {} leaf {}: true u {eu:.2e} ∇u {eg:.2e}, est {:.2e} / {:.2e}",
@@ -71,11 +78,7 @@ fn heavy_tailed_errors_under_risky_translations_are_sampled() {
     let eps = 1e-6;
     let mut fmm = Fmm::with_tolerance(kernel, eps).expect("valid");
     for call in 0..3 {
-        let (field, stats) = fmm
-            .evaluate(&sources, Targets::Sources, Output::VelocityGradient)
-            .expect("valid");
-        let eu = rel_l2_vec(&field.velocity, &exact.velocity);
-        let eg = rel_l2_mat(&field.gradient, &exact.gradient);
+        let (stats, eu, eg) = evaluate_with_true_errors(&mut fmm, &sources, &exact);
         assert!(
             eu <= eps && eg <= eps,
             "call {call}: {:?}: err u {eu:e}, ∇u {eg:e}",
@@ -188,11 +191,7 @@ fn a_settled_setting_is_rechecked_when_the_error_grows() {
     }
     let random = Sources::new(&noisy.positions).with_vortex(&noisy.alpha);
     let exact = exact_field(&kernel, &random);
-    let (field, stats) = fmm
-        .evaluate(&random, Targets::Sources, Output::VelocityGradient)
-        .expect("valid");
-    let eu = rel_l2_vec(&field.velocity, &exact.velocity);
-    let eg = rel_l2_mat(&field.gradient, &exact.gradient);
+    let (stats, eu, eg) = evaluate_with_true_errors(&mut fmm, &random, &exact);
     let est = stats.estimate.expect("estimate");
     let label = format!(
         "{:?} after {settled:?}: true {eu:.2e} / {eg:.2e}, {est:?}",
