@@ -33,7 +33,11 @@
 //!   the relative squared errors of the recent checks of that setting (≥ 512 uniform targets in
 //!   all). Its own small-sample estimate must pass too; if it or the average fails, the same
 //!   evaluation is checked in full before the setting is given up. At N = 10⁴ the full check
-//!   (768 × 10⁴ pairs with the risky stratum) cost as much as the evaluation itself.
+//!   (768 × 10⁴ pairs with the risky stratum) cost as much as the evaluation itself, and even the
+//!   settled 192 targets took 7 ms beside a 38 ms evaluation, so a settled check is cut further
+//!   (to at least 32 uniform targets) when its predicted time exceeds `settled_check_budget`
+//!   (10 %) of the evaluation's: at N = 10⁴, ε = 1e-3 that left 34 (helix, σ/h = 0.5) to 114
+//!   (sheet, σ/h = 4) uniform targets and made the settled calls 0–10 % faster.
 //!
 //! The sampled error is a statistical estimate: per-target errors are heavy-tailed (a few targets next
 //! to the θ-criterion's worst cases carry much of the norm), so a 256-target estimate was seen 2× low
@@ -88,6 +92,12 @@ pub struct TuneConfig {
     /// own small-sample estimate must pass too, so that a jump in the error is not averaged away;
     /// when either fails, the same evaluation gets a full check before the setting is rejected.
     pub n_check_settled: usize,
+    /// A settled call checks fewer than `n_check_settled` targets (but at least 32) when checking
+    /// them would cost more than this fraction of the evaluation's predicted time. The check's
+    /// cost per target is a direct sum over all sources, so it grows with N like the evaluation
+    /// itself, but the evaluation's cost per target is smallest at small N: at N = 10⁴ the 192
+    /// targets (with the risky stratum) took 7 ms beside a 38 ms evaluation, at N = 10⁵ 6 %.
+    pub settled_check_budget: f64,
     /// Candidates must be predicted below ε / `choose_margin`.
     pub choose_margin: f64,
     /// A result is accepted when its sampled error is below ε / `accept_margin`.
@@ -105,6 +115,7 @@ impl Default for TuneConfig {
         Self {
             n_check: 512,
             n_check_settled: 128,
+            settled_check_budget: 0.1,
             choose_margin: 2.0,
             accept_margin: 2.0,
             max_tries: 4,
@@ -160,6 +171,9 @@ const SWITCH_GAIN: f64 = 0.85;
 /// error, then 8, 0.6 just above ε/2).
 const REEXPLORE_MARGIN: f64 = 1.5;
 const FLOOR: f64 = 1e-16;
+/// Fewest uniform targets of a settled call's own check (its drift alarm; the pooled estimate
+/// always rests on at least `n_check` targets).
+const MIN_SETTLED_CHECK: usize = 32;
 
 /// One measured evaluation.
 #[derive(Clone, Copy, Debug)]
@@ -291,7 +305,7 @@ impl Tuner {
         // A settled call repeats the setting whose checks are pooled: it checks fewer targets.
         let settled = self.good.filter(|g| self.pool.as_ref().is_some_and(|(p, _)| p == g));
         let mut size = match settled {
-            Some(_) => self.config.n_check_settled.clamp(1, self.config.n_check.max(1)),
+            Some(g) => self.settled_size(&g, gradient, problem.sources.len()),
             None => self.config.n_check,
         };
         let t0 = Instant::now();
@@ -408,6 +422,24 @@ impl Tuner {
             }
             None => CheckSums::of(field, sample, reference, None, gradient),
         })
+    }
+
+    /// Uniform targets of a settled call's check: `n_check_settled`, or fewer when their direct
+    /// sums (with the risky stratum's half as many again, over all `n_sources`) would take more
+    /// than `settled_check_budget` of the predicted time of evaluating `params`; at least
+    /// [`MIN_SETTLED_CHECK`]. Both times are the calibrated predictions of the cost model (thread
+    /// time per pair, the same P2P kernel), so the size does not follow the machine's noise.
+    fn settled_size(&self, params: &FmmParams, gradient: bool, n_sources: usize) -> usize {
+        let most = self.config.n_check_settled.clamp(1, self.config.n_check.max(1));
+        let Some((u, _)) = self.costs else {
+            return most;
+        };
+        let per_target = 1.5 * n_sources as f64 * u.pair * u.near_scale;
+        let affordable = self.config.settled_check_budget * self.cost_of(params, gradient) / per_target;
+        if !(affordable.is_finite() && affordable >= 0.0) {
+            return most;
+        }
+        (affordable as usize).clamp(MIN_SETTLED_CHECK.min(most), most)
     }
 
     /// Adds an accepted check of `params` to the pool (a new pool for a new setting), keeping the
@@ -1167,6 +1199,52 @@ mod tests {
         assert!((a + 1.0).abs() < 1e-12 && (b - 1.2).abs() < 1e-12, "{a} {b}");
         let (a, b) = t.fit(1);
         assert!((a - 0.5).abs() < 1e-12 && (b - 0.9).abs() < 1e-12, "{a} {b}");
+    }
+
+    #[test]
+    fn settled_checks_fit_the_budget() {
+        let mut t = Tuner::new(1e-3, TuneConfig::default());
+        let params = FmmParams {
+            order: 8,
+            theta: 0.5,
+            leaf_size: 64,
+            ..FmmParams::default()
+        };
+        // No cost model yet: the configured size.
+        assert_eq!(t.settled_size(&params, true, 10_000), 128);
+        t.costs = Some((
+            UnitCosts {
+                pair: 1e-9,
+                m2l_term: 0.0,
+                tensor_term: 0.0,
+                near_scale: 1.0,
+                far_scale: 1.0,
+            },
+            true,
+        ));
+        let with_pairs = |t: &mut Tuner, pairs: f64| {
+            t.counts = vec![Counts {
+                theta: 0.5,
+                leaf: 64,
+                m2l: [0.0; L_BINS],
+                m2l_harmonic: [0.0; L_BINS],
+                pairs,
+                cells: 0.0,
+            }];
+        };
+        // The evaluation costs `pairs` pair times and each checked target 1.5 N of them, so the
+        // budget affords 0.1 · pairs / (1.5 N) targets: 1e8 pairs at N = 1e4 afford 666 (the
+        // configured 128 is the most), 1e7 afford 66, 1e6 only 6 (32 is the least).
+        for (pairs, want) in [(1e8, 128), (1e7, 66), (1e6, 32)] {
+            with_pairs(&mut t, pairs);
+            assert_eq!(t.settled_size(&params, true, 10_000), want, "{pairs:e} pairs");
+        }
+        // A setting that is not a candidate has no predicted cost: the configured size.
+        let other = FmmParams {
+            leaf_size: 128,
+            ..params
+        };
+        assert_eq!(t.settled_size(&other, true, 10_000), 128);
     }
 
     #[test]
