@@ -17,7 +17,9 @@ use std::time::Instant;
 
 use clap::Parser;
 use serde_json::json;
-use vortex_fmm::testing::{Distribution, SplitMix64, Strengths, cloud_with, images_around, rel_l2_mat, rel_l2_vec};
+use vortex_fmm::testing::{
+    Distribution, SplitMix64, Strengths, cloud_with, images_around, median, rel_l2_mat, rel_l2_vec,
+};
 use vortex_fmm::{Fmm, FmmParams, Gaussian, Kernel, Output, Par, Singular, Sources, Targets, Vec3, direct};
 
 #[derive(Parser, Debug)]
@@ -97,11 +99,6 @@ fn main() {
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
     let c = cloud_with(args.dist, args.n, args.seed, args.strengths);
     let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
@@ -145,7 +142,7 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
     }
     let (field, stats) = last.ok_or("no run")?;
     let first = first.ok_or("no run")?;
-    let (t_build, t_total) = (median(builds), median(totals));
+    let (t_build, t_total) = (median(&builds), median(&totals));
 
     let n_check = args.check.min(args.n);
     let mut rng = SplitMix64::new(args.seed ^ 0x5EED);

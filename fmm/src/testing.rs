@@ -247,6 +247,18 @@ fn plummer_point(rng: &mut SplitMix64) -> (Vec3, Vec3) {
     }
 }
 
+/// The median of `values` (the mean of the middle two for an even count; NaN when empty), for
+/// timings on a noisy machine.
+pub fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
 /// Relative L2 error ‖a − b‖₂ / ‖b‖₂ of vector fields (b is the reference).
 pub fn rel_l2_vec(a: &[Vec3], b: &[Vec3]) -> f64 {
     let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).norm_squared()).sum();
@@ -338,4 +350,17 @@ pub fn images_around(spec: &str, positions: &[Vec3]) -> Result<Images, String> {
         out = out.combine(&im);
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::median;
+
+    #[test]
+    fn median_of_odd_even_and_empty() {
+        // The middle value, or the mean of two small integers: exact up to round-off.
+        assert!((median(&[3.0, 1.0, 2.0]) - 2.0).abs() < 1e-15);
+        assert!((median(&[4.0, 1.0]) - 2.5).abs() < 1e-15);
+        assert!(median(&[]).is_nan());
+    }
 }

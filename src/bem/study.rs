@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde_json::{Value, json};
+use vortex_fmm::testing::median;
 
 use crate::bem::BemError;
 use crate::bem::openwater::{OpenWater, OpenWaterResult, open_water_with_hub};
@@ -75,16 +76,6 @@ fn solve(case: &BemCase, j: f64) -> Result<OpenWaterResult, BemError> {
     };
     let ow = OpenWater { j, ..case.open_water };
     open_water_with_hub(&blade, case.n_half, case.n_radial, &ow, case.hub.as_ref())
-}
-
-fn median(values: &[f64]) -> f64 {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-    }
 }
 
 /// The summary of one operating point (the DESIGN §6 fields and the panel method's own).
@@ -256,6 +247,5 @@ mod tests {
         assert!((kt - 0.55).abs() < 1e-12 && (kq - 1.3).abs() < 1e-12);
         assert_eq!(measured_at(&e, 1.0), Some((0.4, 1.0)));
         assert!(measured_at(&e, 1.2).is_none() && measured_at(&e, 0.5).is_none());
-        assert!((median(&[3.0, 1.0, 2.0]) - 2.0).abs() < 1e-15 && (median(&[4.0, 1.0]) - 2.5).abs() < 1e-15);
     }
 }

@@ -129,9 +129,7 @@ pub fn run(case: &VpmCase, out_root: &Path, mut progress: impl FnMut(&str)) -> R
         }
     }
     write(dir.join("diagnostics.csv"), csv.as_bytes())?;
-    let mut sorted = step_times.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+    let median = vortex_fmm::testing::median(&step_times);
     let d = Diagnostics::of(&p, stepper.t);
     let t = rhs.timing;
     let json = json!({

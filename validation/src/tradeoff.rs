@@ -14,7 +14,7 @@
 use std::fmt::Write as _;
 
 use serde_json::{Value, json};
-use vortex_fmm::testing::{Distribution, Strengths, cloud_with};
+use vortex_fmm::testing::{Distribution, Strengths, cloud_with, median};
 use vortex_fmm::{Field, Fmm, FmmParams, Gaussian, Output, Sources, Targets};
 
 use crate::common::{Check, out_dir, run_python, worst, write_atomic};
@@ -216,7 +216,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 order,
                 theta,
                 leaf,
-                t_s: median(&mut times),
+                t_s: median(&times),
                 err: check.errors(&field),
                 est: None,
                 first_t_s: None,
@@ -240,7 +240,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 last = Some(stats);
             }
             let mut stats = last.ok_or("no tolerance-mode call")?;
-            stats.t_total_s = median(&mut settled_times);
+            stats.t_total_s = median(&settled_times);
             let err = check.errors(&field);
             worst_err_over_eps = worst_err_over_eps.max(worst(err) / eps);
             let best = rows
@@ -332,17 +332,4 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
         "threads": rayon::current_num_threads(),
         "comparisons": comparisons,
     }))
-}
-
-/// The median of `v` (the mean of the middle two for an even count).
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }

@@ -160,12 +160,11 @@ pub fn step_time(quick: bool) -> Result<Value, String> {
         eprintln!("vpm-step: step {k}: {total:.2} s");
     }
     // The first step calibrates tolerance mode; the steady cost is the median of the later ones.
-    let mut later: Vec<f64> = steps[1..]
+    let later: Vec<f64> = steps[1..]
         .iter()
         .map(|s| s["t_step_s"].as_f64().unwrap_or(f64::NAN))
         .collect();
-    later.sort_by(f64::total_cmp);
-    let value = later[later.len() / 2];
+    let value = vortex_fmm::testing::median(&later);
     let goal = 2.5;
     Ok(json!({
         "case": "vpm-step",
