@@ -37,7 +37,7 @@
 //!   settled 192 targets took 7 ms beside a 38 ms evaluation, so a settled check is cut further
 //!   (to at least 32 uniform targets) when its predicted time exceeds `settled_check_budget`
 //!   (10 %) of the evaluation's: at N = 10⁴, ε = 1e-3 that left 34 (helix, σ/h = 0.5) to 114
-//!   (sheet, σ/h = 4) uniform targets and made the settled calls 0–10 % faster.
+//!   (sheet, σ/h = 4) uniform targets and made the settled calls 0–12 % faster.
 //!
 //! The sampled error is a statistical estimate: per-target errors are heavy-tailed (a few targets next
 //! to the θ-criterion's worst cases carry much of the norm), so a 256-target estimate was seen 2× low
