@@ -10,6 +10,7 @@ use crate::error::{FmmError, ParamError};
 use crate::expansion::MultiIndexTable;
 use crate::expansion::derivatives::TensorScratch;
 use crate::images::Images;
+use crate::kernel::gaussian::SINGULAR_BEYOND_SIGMAS;
 use crate::kernel::{Kernel, Output};
 use crate::params::{FmmParams, Par};
 use crate::passes::{Downward, fold_all_harmonic, upward_subtree, upward_top_cell};
@@ -418,7 +419,8 @@ impl<K: Kernel> Run<'_, K> {
             harmonic_multipoles: harmonic.then_some(&ws.harmonic_multipoles[..]),
             theta: self.params.theta,
             risk_reach: match self.kernel.singular_beyond() {
-                Some(far) if self.track_risk => RISK_CORES * far / 10.0,
+                // `far` is SINGULAR_BEYOND_SIGMAS core sizes for the Gaussian.
+                Some(far) if self.track_risk => RISK_CORES * far / SINGULAR_BEYOND_SIGMAS,
                 _ => f64::INFINITY,
             },
             mode: PairMode::new(&ws.soa, output),

@@ -8,8 +8,8 @@
 //! Taylor series converge at any separation and the MAC is purely geometric (DESIGN §4.2).
 //!
 //! M2L uses the singular kernel's tensor when every particle pair of the two cells is farther apart
-//! than [`Kernel::singular_beyond`] (there the kernels agree to round-off and the singular series
-//! converges faster), and the kernel's own tensor otherwise. The singular tensor is harmonic, so
+//! than [`Kernel::singular_beyond`] (there the pair fields agree to 3e-11 relative or better, and
+//! the singular series converges faster), and the kernel's own tensor otherwise. The singular tensor is harmonic, so
 //! that M2L runs on the multipole folded onto its (p + 1)² coefficients with k_x ≤ 1 and fills a
 //! harmonic local, completed by the Laplace relation in the downward pass
 //! (`operators::m2l_harmonic_to_order`: 2.2× fewer terms at order 8, 4× at 14).
@@ -239,7 +239,7 @@ impl<K: Kernel> Scene<'_, K> {
     }
 }
 
-/// Core sizes (a tenth of [`Kernel::singular_beyond`], which is 10σ for the Gaussian) beyond which
+/// Core sizes (`singular_beyond` / `SINGULAR_BEYOND_SIGMAS` in the Gaussian's units) beyond which
 /// the radii of two cells translated with the kernel's own tensor make the pair risky. The
 /// mollified kernel's Taylor series converges more slowly than the singular one's when the cells
 /// are not small against the core, and at the MAC's worst separations such pairs leave a few

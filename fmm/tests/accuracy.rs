@@ -264,11 +264,16 @@ fn velocity_only_output_equals_the_velocity_of_the_gradient_output() {
         let with_gradient = common::fmm(kernel, params, &sources, Targets::Sources, Output::VelocityGradient);
         let velocity_only = common::fmm(kernel, params, &sources, Targets::Sources, Output::Velocity);
         assert!(velocity_only.gradient.is_empty());
-        // The same velocity terms in the same order; allow a few ulps for a different code path.
+        // The same velocity terms in the same order, but with the gradient the near field takes
+        // the singular pair factors for source chunks beyond 8σ, which differ from the Gaussian's
+        // by at most 8.2e-14 relative (D_1, `SINGULAR_BEYOND_SIGMAS` in kernel/gaussian.rs); the
+        // velocity-only loop keeps the Gaussian's. Measured: 1.2e-15.
+        let bound = 1e-13;
         let err = vortex_fmm::testing::rel_l2_vec(&velocity_only.velocity, &with_gradient.velocity);
-        assert!(err <= 4.0 * EPS, "velocity-only differs by {err:e}");
+        assert!(err <= bound, "velocity-only differs by {err:e}");
         let direct_only = common::direct(&kernel, &sources, Targets::Sources, Output::Velocity);
         let direct_grad = common::direct(&kernel, &sources, Targets::Sources, Output::VelocityGradient);
-        assert!(vortex_fmm::testing::rel_l2_vec(&direct_only.velocity, &direct_grad.velocity) <= 4.0 * EPS);
+        let err = vortex_fmm::testing::rel_l2_vec(&direct_only.velocity, &direct_grad.velocity);
+        assert!(err <= bound, "direct velocity-only differs by {err:e}");
     }
 }

@@ -216,10 +216,21 @@ impl std::fmt::Debug for Gaussian {
     }
 }
 
-/// Separation, in core sizes, beyond which G_σ equals 1/(4πr) to double precision for every
-/// derivative the engine uses: the differences are erfc(ρ/√2) and ρ^(2n−1) e^{−ρ²/2} terms, and at
-/// ρ = 10 these are below 2e-23 and 1e-10·e^{−50} ≈ 2e-12 relative for n ≤ 23 (n ≤ 3: 2e-19).
-const SINGULAR_BEYOND_SIGMAS: f64 = 10.0;
+/// Separation, in core sizes, beyond which a particle pair's velocity, gradient and dipole
+/// gradient under G_σ equal the singular kernel's to a relative 1e-13, 2e-12 and 3e-11: the pair
+/// factors D_1, D_2, D_3 differ by erfc(ρ/√2) and ρ^(2n−1) e^{−ρ²/2} terms, 8.2e-14, 1.8e-12 and
+/// 2.4e-11 relative at ρ = 8 and falling faster than e^{−ρ²/2} beyond (test
+/// `singular_factors_beyond_the_switch_are_within_their_bounds`).
+///
+/// The FMM expands the singular kernel for cell pairs whose closest particles are this far apart,
+/// and its series converges to the singular interaction of those particles, so the switch adds at
+/// most these relative amounts per particle pair, whatever the order. (The tensors' higher
+/// derivatives differ by more, 1e-3 relative at order 8 and ρ = 8, but they only shape the
+/// truncated series, not its limit.) Until 2026-12-18 the switch was at 10σ, where every
+/// derivative up to order 23 agreed to 2e-12; 8σ gave the same errors to three digits and 2–14 %
+/// shorter evaluations at N = 1e5 (validation/README.md), mostly through more source chunks of the
+/// near field taking the cheaper singular pair factors.
+pub(crate) const SINGULAR_BEYOND_SIGMAS: f64 = 8.0;
 
 /// a = ρ²/2 at ρ = [`SINGULAR_BEYOND_SIGMAS`]: a chunk with every a ≥ A_SINGULAR takes the
 /// singular pair factors.
@@ -306,8 +317,8 @@ impl Kernel for Gaussian {
 
     /// Per chunk, the one form all its lanes need: the Boys form when every a < A_SWITCH, the
     /// r-form when every a ≥ A_SWITCH, the singular kernel when every separation is at least
-    /// `SINGULAR_BEYOND_SIGMAS` (10) σ (there the two agree to round-off, module doc of
-    /// `singular_beyond`), and both forms with a per-lane select otherwise. Neighbouring sources
+    /// `SINGULAR_BEYOND_SIGMAS` (8) σ (there the two agree to the bounds stated there), and both
+    /// forms with a per-lane select otherwise. Neighbouring sources
     /// share a chunk, so most chunks take one form and skip the other's work.
     #[inline(always)]
     fn has_chunk_forms(&self) -> bool {
@@ -416,11 +427,31 @@ mod tests {
     }
 
     #[test]
+    fn singular_factors_beyond_the_switch_are_within_their_bounds() {
+        let g = Gaussian::new(0.3).unwrap();
+        let mut worst = [0.0f64; 3];
+        for i in 0..=400 {
+            let rho = SINGULAR_BEYOND_SIGMAS + 0.05 * i as f64;
+            let r2 = (rho * 0.3) * (rho * 0.3);
+            let got = as_array(Singular.pair_factors(r2));
+            let want = reference(&g, r2);
+            for n in 0..3 {
+                worst[n] = worst[n].max(rel(got[n], want[n]));
+            }
+        }
+        // The bounds of `SINGULAR_BEYOND_SIGMAS`' doc: the analytic differences at ρ = 8 (8.2e-14,
+        // 1.8e-12, 2.4e-11), with room for the reference's own rounding.
+        assert!(worst[0] < 1e-13 && worst[1] < 2e-12 && worst[2] < 3e-11, "{worst:?}");
+        // And they are not far below them: the switch is not needlessly far out.
+        assert!(worst[2] > 1e-11, "{worst:?}");
+    }
+
+    #[test]
     fn pair_factor_lanes_take_each_form_and_equal_per_lane() {
         // Each pure form is the per-lane formula itself (the Boys or the r-form branch of the
         // select), so those chunks agree bitwise; the singular form differs from the Gaussian's by
-        // the dropped terms, ≤ 2e-19 relative beyond 10σ (`SINGULAR_BEYOND_SIGMAS`), i.e. within
-        // rounding: 4 ulp covers the two different operation sequences.
+        // the dropped terms, ≤ 2e-19 relative beyond 10σ (these lanes are all beyond 10σ), i.e.
+        // within rounding: 4 ulp covers the two different operation sequences.
         let g = Gaussian::new(0.7).unwrap();
         let s2 = 0.49;
         let boys: [f64; LANES] = std::array::from_fn(|l| s2 * (0.05 + 0.9 * l as f64));

@@ -105,15 +105,18 @@ pub trait Kernel: Send + Sync {
         out
     }
 
-    /// A distance beyond which this kernel equals the singular 1/(4πr) to double precision
-    /// (D_0..D_{p+3} all within round-off), or `None` if there is none.
+    /// A distance beyond which a particle pair's field under this kernel (its pair factors D_1,
+    /// D_2, D_3) equals the singular 1/(4πr)'s to far below any tolerance the engine is asked for
+    /// (the Gaussian: 8σ, within 3e-11 relative), or `None` if there is none.
     ///
     /// The FMM expands the singular kernel instead for cell pairs whose closest possible particle
-    /// separation exceeds it: there the two agree to round-off, the singular radial sequence is
-    /// cheaper, and its Taylor series has the better convergence bound ((r/d)^p, against about
-    /// (√2 r/d)^p for G_σ when d ≫ σ, since |erf| grows like e^{(ρ² − d²/2)/2σ²} on the complex disk
-    /// of radius ρ). In the measured sweeps (validation/README.md) the switch changed the errors by
-    /// less than their third digit. Default: `None` (always expand the kernel itself).
+    /// separation exceeds it, and the near field takes the singular pair factors for sources that
+    /// far: the singular series converges to the singular interaction, which differs from the
+    /// kernel's by at most that bound per pair, the singular radial sequence is cheaper, and its
+    /// Taylor series has the better convergence bound ((r/d)^p, against about (√2 r/d)^p for G_σ
+    /// when d ≫ σ, since |erf| grows like e^{(ρ² − d²/2)/2σ²} on the complex disk of radius ρ). In
+    /// the measured sweeps (validation/README.md) the switch changed the errors by less than their
+    /// third digit. Default: `None` (always expand the kernel itself).
     fn singular_beyond(&self) -> Option<f64> {
         None
     }
