@@ -228,7 +228,7 @@ impl std::fmt::Debug for Gaussian {
 /// higher order differ by more, about ρ^(2n−1) e^{−ρ²/2}/(2n−1)!!: 2e-7 at n = 8 and 2e-2 at
 /// n = 23 for ρ = 8, but they only shape the truncated series, not its limit.) Until 2026-12-18
 /// the switch was at 10σ, where every derivative up to order 23 agreed to 2e-12; 8σ gave the same
-/// errors to three digits and 0–14 % shorter evaluations at N = 1e5 (16–19 % for the VPM step;
+/// errors to three digits and 0–14 % shorter evaluations at N = 1e5 (15–18 % for the VPM step;
 /// validation/README.md), mostly through more source chunks of the near field taking the cheaper
 /// singular pair factors.
 pub(crate) const SINGULAR_BEYOND_SIGMAS: f64 = 8.0;
