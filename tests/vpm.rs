@@ -509,7 +509,10 @@ fn subgrid_model_is_wired_conservative_and_dissipative() {
         out
     };
     let (off, on) = (rates_with(0.0), rates_with(0.15));
-    let model = cottet(&p, &off.dx, 0.15, 5.0, &Images::none(), Par::Rayon).unwrap();
+    // The model from the velocities of the same evaluation: the two evaluators' tolerance modes
+    // calibrate their costs on their own timings and may pick different settings, whose
+    // velocities differ at the 1e-8 level (seen once in CI with `off.dx` here).
+    let model = cottet(&p, &on.dx, 0.15, 5.0, &Images::none(), Par::Rayon).unwrap();
     let scale = model.iter().map(|m| m.norm()).fold(0.0, f64::max);
     assert!(scale > 0.0);
     for ((a, b), m) in on.dalpha.iter().zip(&off.dalpha).zip(&model) {
