@@ -77,6 +77,11 @@ pub enum Accuracy {
     /// Fixed order, θ and leaf size.
     Fixed(FmmParams),
     /// Relative L2 errors of u (and ∇u when asked) at most this value, as estimated on a sample.
+    ///
+    /// The setting is chosen by a cost model calibrated on this machine's timings, so two runs, or
+    /// two evaluators in one run, may choose different settings: their results then agree to
+    /// within the tolerance, not bitwise. For a bitwise repeatable run, pass the setting a
+    /// tolerance-mode call reported (`Stats::params`) as [`Accuracy::Fixed`].
     Tolerance(f64),
 }
 
