@@ -49,6 +49,11 @@ struct Args {
     /// Leaf size.
     #[arg(long, default_value_t = 64)]
     leaf: usize,
+    /// Relative difference per particle pair accepted for the singular far field
+    /// (`FmmParams::singular_tol`; default: the kernel's own switch, 8σ for the Gaussian). Tolerance
+    /// mode sets ε/10 itself.
+    #[arg(long)]
+    singular_tol: Option<f64>,
     /// Requested tolerance: tolerance mode picks order, θ and leaf (overrides --order/--theta/--leaf).
     #[arg(long)]
     tol: Option<f64>,
@@ -112,6 +117,7 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
         order: args.order,
         theta: args.theta,
         leaf_size: args.leaf,
+        singular_tol: args.singular_tol,
         ..FmmParams::default()
     };
     let mut fmm = match args.tol {
@@ -186,6 +192,7 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
         "order": stats.params.order,
         "theta": stats.params.theta,
         "leaf_size": stats.params.leaf_size,
+        "singular_tol": stats.params.singular_tol,
         "tol": args.tol,
         "gradient": args.gradient,
         "images": args.images,

@@ -17,7 +17,7 @@ use rayon::prelude::{IndexedParallelIterator, IntoParallelRefMutIterator, Parall
 use crate::error::FmmError;
 use crate::geom::{Mat3, Vec3};
 use crate::images::{ImageSources, Images};
-use crate::kernel::{Kernel, Output, PairFactorLanes, PairFactors};
+use crate::kernel::{Kernel, Output, PairFactorLanes, PairFactors, switch_r2};
 use crate::params::Par;
 use crate::sources::{Field, Sources, Targets};
 
@@ -120,22 +120,26 @@ impl PointField {
     }
 }
 
-/// Which strength kinds and outputs a pair loop handles (monomorphised).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Which strength kinds and outputs a pair loop handles (monomorphised), and from which squared
+/// separation a source chunk may take the singular pair factors (`Kernel::pair_factor_lanes`).
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct PairMode {
     pub gradient: bool,
     pub vortex: bool,
     pub source: bool,
     pub dipole: bool,
+    pub singular_r2: f64,
 }
 
 impl PairMode {
-    pub fn new(src: &SourceSoa, output: Output) -> Self {
+    /// `switch`: the singular switch distance of the evaluation (`None`: never singular).
+    pub fn new(src: &SourceSoa, output: Output, switch: Option<f64>) -> Self {
         Self {
             gradient: output.has_gradient(),
             vortex: !src.alpha[0].is_empty(),
             source: !src.source.is_empty(),
             dipole: !src.dipole[0].is_empty(),
+            singular_r2: switch_r2(switch),
         }
     }
 }
@@ -154,7 +158,7 @@ pub(crate) fn p2p<K: Kernel>(
 ) {
     macro_rules! go {
         ($g:literal, $v:literal, $s:literal, $d:literal) => {
-            p2p_mode::<K, $g, $v, $s, $d>(kernel, src, ranges, x, out)
+            p2p_mode::<K, $g, $v, $s, $d>(kernel, mode.singular_r2, src, ranges, x, out)
         };
     }
     match (mode.gradient, mode.vortex, mode.source, mode.dipole) {
@@ -174,6 +178,7 @@ struct Acc {
 #[inline(always)]
 fn p2p_mode<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
     kernel: &K,
+    singular_r2: f64,
     src: &SourceSoa,
     ranges: &[std::ops::Range<usize>],
     x: [f64; 3],
@@ -189,12 +194,12 @@ fn p2p_mode<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, cons
         let mut j = start;
         while j < start + n_full {
             let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, LANES);
-            pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, &chunk, x, &mut acc);
+            pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, singular_r2, &chunk, x, &mut acc);
             j += LANES;
         }
         if j < end {
             let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, end - j);
-            pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, &chunk, x, &mut acc);
+            pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, singular_r2, &chunk, x, &mut acc);
         }
     }
     for c in 0..3 {
@@ -245,6 +250,7 @@ impl<const VORT: bool, const SRC: bool, const DIP: bool> Chunk<VORT, SRC, DIP> {
 #[inline(always)]
 fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
     kernel: &K,
+    singular_r2: f64,
     c: &Chunk<VORT, SRC, DIP>,
     x: [f64; 3],
     acc: &mut Acc,
@@ -258,7 +264,7 @@ fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, co
             let r = [x[0] - c.y[0][l], x[1] - c.y[1][l], x[2] - c.y[2][l]];
             r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
         });
-        kernel.pair_factor_lanes(&r2)
+        kernel.pair_factor_lanes(&r2, singular_r2)
     } else {
         PairFactorLanes::default()
     };
@@ -374,7 +380,8 @@ pub fn evaluate<K: Kernel>(
         Targets::Points(p) => p,
     };
     let mut acc = vec![PointField::default(); points.len()];
-    let mode = PairMode::new(&soa, output);
+    // The oracle keeps the kernel's own switch (D_1..D_3 within 3e-11 for the Gaussian).
+    let mode = PairMode::new(&soa, output, kernel.singular_beyond());
     let one = |(i, out): (usize, &mut PointField)| {
         let x = points[i];
         p2p(

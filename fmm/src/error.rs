@@ -61,6 +61,15 @@ pub enum ParamError {
         /// Requested tolerance.
         eps: f64,
     },
+    /// A singular-switch tolerance must lie in (0, 1).
+    #[error(
+        "singular_tol = {tol} is outside (0, 1); give the relative error per particle pair accepted \
+         for the singular far field (e.g. 1e-7), or None for the kernel's own switch"
+    )]
+    InvalidSingularTol {
+        /// Requested tolerance.
+        tol: f64,
+    },
     /// The tree depth limit must be in 1..=MAX_DEPTH.
     #[error("max_depth = {depth} is outside 1..={max}")]
     InvalidDepth {

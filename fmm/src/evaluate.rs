@@ -312,6 +312,14 @@ struct Forest<'a> {
 }
 
 impl<K: Kernel> Run<'_, K> {
+    /// The evaluation's singular switch distance ([`FmmParams::singular_tol`]).
+    fn singular_beyond(&self) -> Option<f64> {
+        match self.params.singular_tol {
+            Some(tol) => self.kernel.singular_beyond_within(tol),
+            None => self.kernel.singular_beyond(),
+        }
+    }
+
     /// The whole evaluation on validated inputs.
     fn evaluate(&mut self, sources: &Sources<'_>, targets: Targets<'_>, output: Output, field: &mut Field) -> Stats {
         let start = Instant::now();
@@ -367,6 +375,7 @@ impl<K: Kernel> Run<'_, K> {
 
     fn upward_pass(&mut self, table: &MultiIndexTable) {
         let n = table.len();
+        let switch = self.singular_beyond();
         let ws = &mut self.ws;
         let tree = &ws.source_tree;
         ws.multipoles.clear();
@@ -386,7 +395,7 @@ impl<K: Kernel> Run<'_, K> {
             upward_top_cell(tree, table, id, inv_len, &mut ws.multipoles);
         }
         ws.harmonic_multipoles.clear();
-        if self.kernel.singular_beyond().is_some() {
+        if switch.is_some() {
             let nh = table.harmonic_len();
             ws.harmonic_multipoles.resize(tree.cells.len() * nh, [0.0; 4]);
             fold_all_harmonic(self.params.par, table, &ws.multipoles, &mut ws.harmonic_multipoles);
@@ -395,6 +404,7 @@ impl<K: Kernel> Run<'_, K> {
 
     fn interactions(&mut self, table: &MultiIndexTable, output: Output, targets: Targets<'_>) -> Counts {
         let n = table.len();
+        let switch = self.singular_beyond();
         let ws = &mut self.ws;
         let target_tree: &Octree = match targets {
             Targets::Sources => &ws.source_tree,
@@ -417,13 +427,14 @@ impl<K: Kernel> Run<'_, K> {
             soa: &ws.soa,
             multipoles: &ws.multipoles,
             harmonic_multipoles: harmonic.then_some(&ws.harmonic_multipoles[..]),
+            singular_beyond: switch,
             theta: self.params.theta,
             risk_reach: match self.kernel.singular_beyond() {
-                // `far` is SINGULAR_BEYOND_SIGMAS core sizes for the Gaussian.
+                // The kernel's own switch is SINGULAR_BEYOND_SIGMAS core sizes for the Gaussian.
                 Some(far) if self.track_risk => RISK_CORES * far / SINGULAR_BEYOND_SIGMAS,
                 _ => f64::INFINITY,
             },
-            mode: PairMode::new(&ws.soa, output),
+            mode: PairMode::new(&ws.soa, output, switch),
             length: ws.length,
         };
         let tasks = task_roots(target_tree, MIN_TASKS);

@@ -15,9 +15,10 @@
 //!   (ψ_x, ψ_y, ψ_z, Φ), where q ≤ p is the pair's own order (the MAC's worst pairs keep p; better
 //!   separated ones need less for the same bound, see `traversal.rs`), L2L (exact), L2P giving u
 //!   and ∇u. Where the kernel's pair field equals that of 1/(4πr) for every pair of the two cells
-//!   (beyond [`Kernel::singular_beyond`], to 3e-11 relative for the Gaussian), the M2L uses that
-//!   harmonic tensor on the multipole folded onto its (p + 1)² coefficients with k_x ≤ 1 (exact,
-//!   by ∇²G = 0).
+//!   (beyond [`Kernel::singular_beyond`], to 3e-11 relative for the Gaussian, or to the caller's
+//!   [`FmmParams::singular_tol`] beyond [`Kernel::singular_beyond_within`]; tolerance mode gives it
+//!   ε/10), the M2L uses that harmonic tensor on the multipole folded onto its (p + 1)²
+//!   coefficients with k_x ≤ 1 (exact, by ∇²G = 0).
 //! * **Traversal.** Dual-tree (Dehnen 2002): M2L when r_A + r_B < θ |c_A − c_B|, P2P between leaves
 //!   otherwise. G_σ is entire, so the series converge at any separation: no near-field floor in σ.
 //! * **Near field.** The direct sum ([`direct`]), vectorised over chunks of 8 tree-sorted sources

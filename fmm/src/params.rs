@@ -32,6 +32,13 @@ pub struct FmmParams {
     pub leaf_size: usize,
     /// Depth limit of the octree (coincident points stop splitting here).
     pub max_depth: usize,
+    /// The relative difference per particle pair accepted where the kernel is replaced by the
+    /// singular 1/(4πr) (cell pairs whose closest particles are far enough apart take the singular
+    /// M2L, and near-field source chunks the singular pair factors;
+    /// [`Kernel::singular_beyond_within`](crate::Kernel::singular_beyond_within)). `None` (the
+    /// default): the kernel's own switch, equal to far below any tolerance (the Gaussian: 8σ,
+    /// 3e-11). Tolerance mode sets ε/10. For the Gaussian, 1e-4 switches at 5.5σ and 1e-7 at 6.8σ.
+    pub singular_tol: Option<f64>,
     /// Parallel mode.
     pub par: Par,
 }
@@ -43,6 +50,7 @@ impl Default for FmmParams {
             theta: 0.5,
             leaf_size: 64,
             max_depth: MAX_DEPTH,
+            singular_tol: None,
             par: Par::Rayon,
         }
     }
@@ -71,6 +79,11 @@ impl FmmParams {
         }
         if self.leaf_size == 0 {
             return Err(ParamError::ZeroLeafSize);
+        }
+        if let Some(tol) = self.singular_tol
+            && !(tol > 0.0 && tol < 1.0)
+        {
+            return Err(ParamError::InvalidSingularTol { tol });
         }
         if self.max_depth == 0 || self.max_depth > MAX_DEPTH {
             return Err(ParamError::InvalidDepth {

@@ -38,6 +38,10 @@
 //!   (to at least 32 uniform targets) when its predicted time exceeds `settled_check_budget`
 //!   (10 %) of the evaluation's: at N = 10⁴, ε = 1e-3 that left 34 (helix, σ/h = 0.5) to 114
 //!   (sheet, σ/h = 4) uniform targets and made the settled calls 0–12 % faster.
+//! * **Singular switch.** Every candidate carries `singular_tol` = ε/10 (`SINGULAR_TOL_SHARE`):
+//!   particle pairs and cell pairs far enough apart for the singular kernel to be within ε/10 of
+//!   the mollified one per pair take it (5.5σ instead of 8σ for the Gaussian at ε = 1e-3), and
+//!   the checks measure that with the rest of the error.
 //!
 //! The sampled error is a statistical estimate: per-target errors are heavy-tailed (a few targets next
 //! to the θ-criterion's worst cases carry much of the norm), so a 256-target estimate was seen 2× low
@@ -175,6 +179,12 @@ const SWITCH_GAIN: f64 = 0.85;
 /// made three calls in a row try a cheaper setting that failed (10, 0.7 at 2× the predicted
 /// error, then 8, 0.6 just above ε/2).
 const REEXPLORE_MARGIN: f64 = 1.5;
+/// The share of ε given to the singular switch ([`FmmParams::singular_tol`] = ε/10): a particle
+/// pair taken as singular differs from the kernel's by at most a tenth of ε of its own
+/// contribution, which the direct checks measure with the rest of the error. For the Gaussian it
+/// moves the switch from 8σ to 5.5σ at ε = 1e-3 and to 6.8σ at 1e-6 (N = 1e5, uniform, σ = h, p 7,
+/// θ 0.5, leaf 64: 14 % faster, the errors equal to 4 digits; validation/README.md).
+const SINGULAR_TOL_SHARE: f64 = 0.1;
 const FLOOR: f64 = 1e-16;
 /// Fewest uniform targets of a settled call's own check (its drift alarm; the pooled estimate
 /// always rests on at least `n_check` targets).
@@ -577,6 +587,7 @@ impl Tuner {
                     theta: c.theta,
                     leaf_size: c.leaf,
                     max_depth,
+                    singular_tol: Some(self.singular_tol()),
                     par: self.config.par,
                 };
                 if self.failed.contains(&params) || self.predict(order, c.theta, gradient) > target {
@@ -606,9 +617,15 @@ impl Tuner {
                 theta: THETAS[0],
                 leaf_size: LEAVES[0],
                 max_depth,
+                singular_tol: Some(self.singular_tol()),
                 par: self.config.par,
             },
         }
+    }
+
+    /// [`FmmParams::singular_tol`] of every candidate.
+    fn singular_tol(&self) -> f64 {
+        SINGULAR_TOL_SHARE * self.eps
     }
 
     fn cost_of(&self, params: &FmmParams, gradient: bool) -> f64 {
@@ -703,7 +720,7 @@ impl Tuner {
                     tgt: &tgt,
                     theta,
                     leaf,
-                    singular_beyond: kernel.singular_beyond(),
+                    singular_beyond: kernel.singular_beyond_within(self.singular_tol()),
                 };
                 let per_task: Vec<WalkCounts> = match self.config.par {
                     Par::Seq => roots.iter().map(|&r| walk.counted(r)).collect(),
@@ -858,7 +875,7 @@ fn measure_unit_costs<K: Kernel>(kernel: &K, sources: &Sources<'_>, output: Outp
         dipole: sources.dipole.map(|m| &m[..ns.min(m.len())]),
     };
     soa.fill(&head, None);
-    let mode = PairMode::new(&soa, output);
+    let mode = PairMode::new(&soa, output, kernel.singular_beyond());
     let n_t = 32;
     let all = 0..soa.len();
     let range = std::slice::from_ref(&all);

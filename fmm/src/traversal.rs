@@ -8,8 +8,9 @@
 //! Taylor series converge at any separation and the MAC is purely geometric (DESIGN §4.2).
 //!
 //! M2L uses the singular kernel's tensor when every particle pair of the two cells is farther apart
-//! than [`Kernel::singular_beyond`] (there the pair fields agree to 3e-11 relative or better, and
-//! the singular series converges faster), and the kernel's own tensor otherwise. The singular tensor is harmonic, so
+//! than the evaluation's switch ([`Kernel::singular_beyond`], where the pair fields agree to 3e-11
+//! relative or better, or [`Kernel::singular_beyond_within`] the caller's `singular_tol`; the
+//! singular series also converges faster), and the kernel's own tensor otherwise. The singular tensor is harmonic, so
 //! that M2L runs on the multipole folded onto its (p + 1)² coefficients with k_x ≤ 1 and fills a
 //! harmonic local, completed by the Laplace relation in the downward pass
 //! (`operators::m2l_harmonic_to_order`: 2.2× fewer terms at order 8, 4× at 14).
@@ -47,6 +48,9 @@ pub(crate) struct Scene<'a, K: Kernel> {
     /// The multipoles folded onto their harmonic coefficients, when the kernel has a singular far
     /// field: the singular-tensor M2L then runs on those (`operators::m2l_harmonic_to_order`).
     pub harmonic_multipoles: Option<&'a [Coef]>,
+    /// The evaluation's singular switch: cell pairs whose closest particles are this far apart
+    /// take the singular tensor (`FmmParams::singular_tol`; `None`: never).
+    pub singular_beyond: Option<f64>,
     pub theta: f64,
     /// Cell pairs translated with the kernel's own tensor whose radii sum beyond this length mark
     /// their target cell as risky ([`RISK_CORES`] core sizes; ∞ without a singular far field).
@@ -155,7 +159,7 @@ impl<K: Kernel> Scene<'_, K> {
         let la = (a - out.root) as usize;
         let lb = b as usize;
         let (closest, rho) = (dist - reach, reach / dist);
-        let singular = self.kernel.singular_beyond().is_some_and(|far| closest >= far);
+        let singular = self.singular_beyond.is_some_and(|far| closest >= far);
         if !singular && reach > self.risk_reach {
             out.risky[la] = true;
         }

@@ -277,3 +277,43 @@ fn velocity_only_output_equals_the_velocity_of_the_gradient_output() {
         assert!(err <= bound, "direct velocity-only differs by {err:e}");
     }
 }
+
+/// `FmmParams::singular_tol`: a relaxed switch hands closer pairs to the singular kernel, and the
+/// field moves by at most about the accepted per-pair difference. Each pair then errs by at most
+/// `tol` of its own contribution (`Kernel::singular_beyond_within`), so the relative L2 change of
+/// the summed field is bounded by `tol` times Σ|contributions|/|sum|; on these smooth strengths
+/// the sums do not cancel much, and `tol` itself is asserted. The change must also be non-zero,
+/// or the parameter was ignored.
+#[test]
+fn a_relaxed_singular_switch_moves_the_field_by_less_than_its_tolerance() {
+    let c = cloud(Distribution::Uniform, N, 17);
+    let mut rng = rng(23);
+    let s = scalars(&mut rng, N, 1.0);
+    let m = vectors(&mut rng, N, c.h());
+    let kernel = Gaussian::new(c.h()).expect("valid sigma");
+    for sources in [
+        Sources::new(&c.positions).with_vortex(&c.alpha),
+        Sources::new(&c.positions)
+            .with_vortex(&c.alpha)
+            .with_source(&s)
+            .with_dipole(&m),
+    ] {
+        let base = params_leaf(8, SWEEP_THETA, SWEEP_LEAF);
+        let default = common::fmm(kernel, base, &sources, Targets::Sources, Output::VelocityGradient);
+        let exact = common::direct(&kernel, &sources, Targets::Sources, Output::VelocityGradient);
+        let (eu0, eg0) = errors(&default, &exact);
+        for tol in [1e-2, 1e-4, 1e-7] {
+            let params = vortex_fmm::FmmParams {
+                singular_tol: Some(tol),
+                ..base
+            };
+            let relaxed = common::fmm(kernel, params, &sources, Targets::Sources, Output::VelocityGradient);
+            let (du, dg) = errors(&relaxed, &default);
+            let (eu, eg) = errors(&relaxed, &exact);
+            eprintln!("singular_tol {tol:e}: change u {du:.2e} ∇u {dg:.2e}; error u {eu:.2e} ∇u {eg:.2e}");
+            assert!(du <= tol && dg <= tol, "tol {tol:e}: changed by {du:e}, {dg:e}");
+            assert!(du > 0.0 && dg > 0.0, "tol {tol:e}: nothing changed");
+            assert!(eu <= eu0 + tol && eg <= eg0 + tol, "tol {tol:e}: errors {eu:e}, {eg:e}");
+        }
+    }
+}

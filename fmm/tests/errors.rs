@@ -325,6 +325,15 @@ fn invalid_params() -> Vec<(FmmParams, ParamError)> {
     for theta in [-0.1, 1.0, 1.5, f64::INFINITY, f64::NEG_INFINITY] {
         out.push((FmmParams { theta, ..base }, ParamError::InvalidTheta { theta }));
     }
+    for tol in [0.0, -1e-6, 1.0, 2.0, f64::INFINITY] {
+        out.push((
+            FmmParams {
+                singular_tol: Some(tol),
+                ..base
+            },
+            ParamError::InvalidSingularTol { tol },
+        ));
+    }
     out
 }
 
@@ -361,6 +370,21 @@ fn invalid_parameters_are_rejected_by_new_and_set_params() {
             "{err:?}"
         );
     }
+    let nan = FmmParams {
+        singular_tol: Some(f64::NAN),
+        ..FmmParams::default()
+    };
+    for err in [
+        Fmm::new(Singular, nan)
+            .map(|_| ())
+            .expect_err("NaN singular_tol accepted"),
+        fmm.set_params(nan).expect_err("NaN singular_tol accepted"),
+    ] {
+        assert!(
+            matches!(err, FmmError::InvalidParams(ParamError::InvalidSingularTol { tol }) if tol.is_nan()),
+            "{err:?}"
+        );
+    }
     let msg = FmmError::InvalidParams(ParamError::OrderTooHigh { order: 21, max: 20 }).to_string();
     assert!(msg.contains("21") && msg.contains("20"), "{msg}");
 }
@@ -380,6 +404,14 @@ fn valid_boundary_parameters_are_accepted() {
             ..base
         },
         FmmParams { leaf_size: 1, ..base },
+        FmmParams {
+            singular_tol: Some(1e-300),
+            ..base
+        },
+        FmmParams {
+            singular_tol: Some(1.0 - f64::EPSILON),
+            ..base
+        },
         FmmParams { max_depth: 1, ..base },
         FmmParams {
             max_depth: MAX_DEPTH,

@@ -28,7 +28,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
-use super::Kernel;
+use super::{Kernel, switch_r2};
 use crate::direct::LANES;
 use crate::error::FmmError;
 use crate::params::MAX_ORDER;
@@ -249,7 +249,8 @@ pub fn check<K: Kernel + ?Sized>(kernel: &K, spec: &ConformanceSpec) -> Result<C
 }
 
 /// Check 7: `pair_factor_lanes` against `pair_factors`, on one-radius chunks and on chunks of
-/// [`LANES`] consecutive radii (wrapping around).
+/// [`LANES`] consecutive radii (wrapping around), with the kernel's own
+/// [`singular_beyond`](Kernel::singular_beyond) as the switch.
 fn check_pair_factor_lanes<K: Kernel + ?Sized>(kernel: &K, spec: &ConformanceSpec) -> Result<(), ConformanceFailure> {
     let r2_of = |i: usize| {
         let r = radius(spec, i % spec.n_radii);
@@ -259,7 +260,7 @@ fn check_pair_factor_lanes<K: Kernel + ?Sized>(kernel: &K, spec: &ConformanceSpe
         let one = [r2_of(i); LANES];
         let consecutive: [f64; LANES] = std::array::from_fn(|l| r2_of(i + l));
         for r2 in [one, consecutive] {
-            let lanes = kernel.pair_factor_lanes(&r2);
+            let lanes = kernel.pair_factor_lanes(&r2, switch_r2(kernel.singular_beyond()));
             for l in 0..LANES {
                 let f = kernel.pair_factors(r2[l]);
                 for (n, got, expected) in [(1, lanes.d1[l], f.d1), (2, lanes.d2[l], f.d2), (3, lanes.d3[l], f.d3)] {

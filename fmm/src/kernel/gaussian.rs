@@ -233,9 +233,20 @@ impl std::fmt::Debug for Gaussian {
 /// singular pair factors.
 pub(crate) const SINGULAR_BEYOND_SIGMAS: f64 = 8.0;
 
-/// a = ρ²/2 at ρ = [`SINGULAR_BEYOND_SIGMAS`]: a chunk with every a ≥ A_SINGULAR takes the
-/// singular pair factors.
-const A_SINGULAR: f64 = 0.5 * SINGULAR_BEYOND_SIGMAS * SINGULAR_BEYOND_SIGMAS;
+/// The largest relative difference between the Gaussian's pair factors D_1, D_2, D_3 at ρ = r/σ
+/// and the singular ones (those of D_3; D_2 and D_1 lack its ρ⁵ and ρ³ terms):
+/// $$b(\rho)=\operatorname{erfc}\!\big(\rho/\sqrt2\big)+\sqrt{2/\pi}\;e^{-\rho^2/2}
+///   \Big(\rho+\frac{\rho^3}{3}+\frac{\rho^5}{15}\Big),$$
+/// from the r-form recurrence (module doc): d_3 = −(15/4π)(1 − b) against the singular −15/(4π).
+/// Returned as b/(1 − b), the difference relative to the Gaussian's own value. b′(ρ) =
+/// −√(2/π) e^{−ρ²/2} ρ⁶/15 < 0, so b falls monotonically from 1 at ρ = 0.
+fn singular_mismatch(rho: f64) -> f64 {
+    let rho2 = rho * rho;
+    let poly = rho * (1.0 + rho2 * (1.0 / 3.0 + rho2 / 15.0));
+    let b = libm::erfc(rho * std::f64::consts::FRAC_1_SQRT_2)
+        + (2.0 / std::f64::consts::PI).sqrt() * libm::exp(-0.5 * rho2) * poly;
+    b / (1.0 - b)
+}
 
 impl Kernel for Gaussian {
     fn name(&self) -> &'static str {
@@ -244,6 +255,26 @@ impl Kernel for Gaussian {
 
     fn singular_beyond(&self) -> Option<f64> {
         Some(SINGULAR_BEYOND_SIGMAS * self.sigma)
+    }
+
+    /// The smallest ρσ with b(ρ) ≤ rel, by bisection, capped at 8σ, where b(ρ) =
+    /// erfc(ρ/√2) + √(2/π) e^{−ρ²/2}(ρ + ρ³/3 + ρ⁵/15) bounds the relative differences of D_1,
+    /// D_2, D_3 from the singular factors (decreasing in ρ): 5.47σ for rel = 1e-4, 6.76σ for 1e-7 and the cap for
+    /// rel ≤ 2.4e-11. A `rel` that is not a positive number gets the cap.
+    fn singular_beyond_within(&self, rel: f64) -> Option<f64> {
+        if !(rel > singular_mismatch(SINGULAR_BEYOND_SIGMAS)) {
+            return self.singular_beyond();
+        }
+        let (mut lo, mut hi) = (0.0, SINGULAR_BEYOND_SIGMAS);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if singular_mismatch(mid) <= rel {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        Some(hi * self.sigma)
     }
 
     fn validate(&self) -> Result<(), FmmError> {
@@ -317,8 +348,9 @@ impl Kernel for Gaussian {
     }
 
     /// Per chunk, the one form all its lanes need: the Boys form when every a < A_SWITCH, the
-    /// r-form when every a ≥ A_SWITCH, the singular kernel when every separation is at least
-    /// `SINGULAR_BEYOND_SIGMAS` (8) σ (there the two agree to the bounds stated there), and both
+    /// r-form when every a ≥ A_SWITCH, the singular kernel when every separation is at least the
+    /// caller's switch (`SINGULAR_BEYOND_SIGMAS` = 8σ by default, where the two agree to the bounds
+    /// stated there; [`singular_beyond_within`](Kernel::singular_beyond_within) otherwise), and both
     /// forms with a per-lane select otherwise. Neighbouring sources
     /// share a chunk, so most chunks take one form and skip the other's work.
     #[inline(always)]
@@ -327,8 +359,9 @@ impl Kernel for Gaussian {
     }
 
     #[inline(always)]
-    fn pair_factor_lanes(&self, r2: &[f64; LANES]) -> PairFactorLanes {
+    fn pair_factor_lanes(&self, r2: &[f64; LANES], singular_r2: f64) -> PairFactorLanes {
         let a: [f64; LANES] = std::array::from_fn(|l| r2[l] * self.half_inv_sigma2);
+        let lo_r2 = r2.iter().fold(f64::INFINITY, |m, &v| m.min(v));
         let lo = a.iter().fold(f64::INFINITY, |m, &v| m.min(v));
         let hi = a.iter().fold(0.0f64, |m, &v| m.max(v));
         let mut out = PairFactorLanes::default();
@@ -337,7 +370,9 @@ impl Kernel for Gaussian {
             out.d2[l] = f.d2;
             out.d3[l] = f.d3;
         };
-        if lo >= A_SINGULAR {
+        // r2 > 0 as well: a switch that underflowed to 0 (σ ≲ 1e-155) must not drop the
+        // self-interaction's finite gradient.
+        if lo_r2 >= singular_r2 && lo_r2 > 0.0 {
             for l in 0..LANES {
                 put(l, Singular.pair_factors(r2[l]));
             }
@@ -365,8 +400,8 @@ impl Kernel for Gaussian {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernel::Singular;
     use crate::kernel::conformance::{ConformanceSpec, FarField, Origin, check};
+    use crate::kernel::{Singular, switch_r2};
 
     fn rel(got: f64, want: f64) -> f64 {
         let diff = (got - want).abs();
@@ -448,6 +483,50 @@ mod tests {
     }
 
     #[test]
+    fn switch_within_a_tolerance_meets_it_and_no_more() {
+        // The switch for rel must keep the singular factors within rel of the Gaussian reference
+        // (the Boys-function quadrature, a few ulps) at and beyond it, and be the nearest such
+        // distance: 1 % closer in, D_3 must already differ by more than rel (b′ < 0 and
+        // b(0.99ρ)/b(ρ) ≥ 1.4 for ρ ≥ 4, so this is no rounding question).
+        let sigma = 0.3;
+        let g = Gaussian::new(sigma).unwrap();
+        let differences = |rho: f64| {
+            let r2 = (rho * sigma) * (rho * sigma);
+            let (got, want) = (as_array(Singular.pair_factors(r2)), reference(&g, r2));
+            [0, 1, 2].map(|n| rel(got[n], want[n]))
+        };
+        for rel_tol in [1e-2, 1e-4, 1e-7, 1e-10] {
+            let rho = g.singular_beyond_within(rel_tol).unwrap() / sigma;
+            assert!(rho < SINGULAR_BEYOND_SIGMAS, "{rel_tol:e}: {rho}");
+            for k in 0..40 {
+                let d = differences(rho * (1.0 + 0.01 * k as f64));
+                // 1e-14: the rounding of the two factors compared (a few ulps each).
+                assert!(
+                    d.iter().all(|&v| v <= rel_tol + 1e-14),
+                    "{rel_tol:e} at {rho}σ + {k} %: {d:?}"
+                );
+            }
+            assert!(
+                differences(0.99 * rho)[2] > rel_tol,
+                "{rel_tol:e}: not the nearest, {rho}"
+            );
+        }
+        // The values the docs quote.
+        let at = |rel_tol: f64| g.singular_beyond_within(rel_tol).unwrap() / sigma;
+        assert!(
+            (at(1e-4) - 5.47).abs() < 0.01 && (at(1e-7) - 6.76).abs() < 0.01,
+            "{} {}",
+            at(1e-4),
+            at(1e-7)
+        );
+        // Never beyond the default switch; tolerances below its bound, or not positive numbers,
+        // get the default.
+        for rel_tol in [1e-11, 1e-20, 0.0, -1.0, f64::NAN] {
+            assert_eq!(g.singular_beyond_within(rel_tol), g.singular_beyond(), "{rel_tol:e}");
+        }
+    }
+
+    #[test]
     fn pair_factor_lanes_take_each_form_and_equal_per_lane() {
         // Each pure form is the per-lane formula itself (the Boys or the r-form branch of the
         // select), so those chunks agree bitwise; the singular form differs from the Gaussian's by
@@ -465,7 +544,7 @@ mod tests {
             ("singular", singular, 4.0 * f64::EPSILON),
             ("mixed", mixed, 0.0),
         ] {
-            let lanes = g.pair_factor_lanes(&r2);
+            let lanes = g.pair_factor_lanes(&r2, switch_r2(g.singular_beyond()));
             for l in 0..LANES {
                 let f = g.pair_factors(r2[l]);
                 for (got, want) in [(lanes.d1[l], f.d1), (lanes.d2[l], f.d2), (lanes.d3[l], f.d3)] {

@@ -93,8 +93,16 @@ pub trait Kernel: Send + Sync {
     /// whose formula has regions of different cost may override it to pick, for the whole chunk,
     /// the one region its lanes share (a branch per chunk, not per lane); the result must equal
     /// `pair_factors` lane by lane to its accuracy ([`conformance::check`] verifies it).
+    ///
+    /// `singular_r2` is the square of the caller's singular switch distance (from
+    /// [`singular_beyond`](Kernel::singular_beyond) or
+    /// [`singular_beyond_within`](Kernel::singular_beyond_within); ∞ where there is none): a chunk
+    /// whose every r2 is at least that far out may take the singular 1/(4πr) factors instead,
+    /// which the caller has accepted as equal to within that switch's bound. The default ignores
+    /// it.
     #[inline(always)]
-    fn pair_factor_lanes(&self, r2: &[f64; LANES]) -> PairFactorLanes {
+    fn pair_factor_lanes(&self, r2: &[f64; LANES], singular_r2: f64) -> PairFactorLanes {
+        let _ = singular_r2;
         let mut out = PairFactorLanes::default();
         for l in 0..LANES {
             let f = self.pair_factors(r2[l]);
@@ -119,6 +127,18 @@ pub trait Kernel: Send + Sync {
     /// third digit. Default: `None` (always expand the kernel itself).
     fn singular_beyond(&self) -> Option<f64> {
         None
+    }
+
+    /// A distance beyond which the pair factors D_1, D_2, D_3 each equal the singular kernel's to
+    /// the relative amount `rel` (never farther out than [`singular_beyond`](Kernel::singular_beyond)),
+    /// or `None` if there is none: the switch for a caller who accepts that much per pair
+    /// ([`FmmParams::singular_tol`](crate::FmmParams::singular_tol); tolerance mode asks for a tenth
+    /// of its ε). A pair's error is then at most `rel` of its own contribution, so the field's
+    /// relative error grows by at most about `rel` (measured: far less, validation/README.md).
+    /// The default ignores `rel` and returns `singular_beyond()`.
+    fn singular_beyond_within(&self, rel: f64) -> Option<f64> {
+        let _ = rel;
+        self.singular_beyond()
     }
 
     /// Writes the scaled sequence d_n(r) = r^(2n+1) D_n(r) into `out[n]` (r > 0).
@@ -148,8 +168,8 @@ impl<K: Kernel + ?Sized> Kernel for &K {
         (**self).pair_factors(r2)
     }
     #[inline(always)]
-    fn pair_factor_lanes(&self, r2: &[f64; LANES]) -> PairFactorLanes {
-        (**self).pair_factor_lanes(r2)
+    fn pair_factor_lanes(&self, r2: &[f64; LANES], singular_r2: f64) -> PairFactorLanes {
+        (**self).pair_factor_lanes(r2, singular_r2)
     }
     #[inline(always)]
     fn has_chunk_forms(&self) -> bool {
@@ -161,6 +181,14 @@ impl<K: Kernel + ?Sized> Kernel for &K {
     fn singular_beyond(&self) -> Option<f64> {
         (**self).singular_beyond()
     }
+    fn singular_beyond_within(&self, rel: f64) -> Option<f64> {
+        (**self).singular_beyond_within(rel)
+    }
+}
+
+/// The `singular_r2` argument of [`Kernel::pair_factor_lanes`] for a switch distance (∞ for none).
+pub(crate) fn switch_r2(switch: Option<f64>) -> f64 {
+    switch.map_or(f64::INFINITY, |d| d * d)
 }
 
 /// Turns D_n(r) into d_n(r) = r^(2n+1) D_n(r) in place (`out[n]`), with `r2` = r²: the default of
