@@ -580,6 +580,8 @@ impl Tuner {
             None => self.eps / self.config.choose_margin,
         };
         let mut best: Option<(f64, FmmParams)> = None;
+        // The accepted setting's θ and leaf at the lowest order predicted to meet the target.
+        let mut good_lowered: Option<FmmParams> = None;
         for c in &self.counts {
             for order in 0..=MAX_ORDER {
                 let params = FmmParams {
@@ -594,6 +596,9 @@ impl Tuner {
                     continue;
                 }
                 let cost = self.cost(c, order, gradient);
+                if self.good.is_some_and(|g| same_candidate(c, &g) && order < g.order) {
+                    good_lowered = Some(params);
+                }
                 if best.is_none_or(|(b, _)| cost < b) {
                     best = Some((cost, params));
                 }
@@ -603,9 +608,14 @@ impl Tuner {
         match (best, self.good) {
             (Some((cost, params)), Some(good)) => {
                 // Hysteresis: leave a setting that met ε only for a clear predicted gain, so the
-                // machine's timing noise does not make the choice flip between calls.
-                if self.cost_of(&good, gradient) * SWITCH_GAIN <= cost {
-                    good
+                // machine's timing noise does not make the choice flip between calls. A lower
+                // order at the same θ and leaf needs no such margin: it has the same near field
+                // and less of every far-field operation, so it is faster whatever the noise. (The
+                // VPM step's first call once accepted 16, 0.5, 256 at 7e-8 for ε = 1e-6, and the
+                // margin kept it over 14, 0.5, 256, 5 % faster.)
+                let kept = good_lowered.unwrap_or(good);
+                if self.cost_of(&kept, gradient) * SWITCH_GAIN <= cost {
+                    kept
                 } else {
                     params
                 }
@@ -1267,6 +1277,52 @@ mod tests {
             ..params
         };
         assert_eq!(t.settled_size(&other, true, 10_000), 128);
+    }
+
+    #[test]
+    fn a_lower_order_of_the_accepted_setting_is_taken_without_the_margin() {
+        // One candidate walk (θ 0.5, leaf 64) whose cost is nearly all near-field pairs, so every
+        // order costs within a few per cent of every other: the hysteresis alone would keep the
+        // accepted (10, 0.5, 64). The prior model (ε = 1e-3, re-exploration target ε/3) first
+        // meets the target at order 8 for θ = 0.5 (1.9e-4; order 7 predicts 4.1e-4).
+        let mut t = Tuner::new(1e-3, TuneConfig::default());
+        t.costs = Some((
+            UnitCosts {
+                pair: 1e-9,
+                m2l_term: 1e-12,
+                tensor_term: 1e-12,
+                near_scale: 1.0,
+                far_scale: 1.0,
+            },
+            true,
+        ));
+        let walk = |theta: f64, pairs: f64| Counts {
+            theta,
+            leaf: 64,
+            m2l: [1e3; L_BINS],
+            m2l_harmonic: [0.0; L_BINS],
+            pairs,
+            cells: 0.0,
+        };
+        t.counts = vec![walk(0.5, 1e8)];
+        let good = FmmParams {
+            order: 10,
+            theta: 0.5,
+            leaf_size: 64,
+            singular_tol: Some(t.singular_tol()),
+            ..FmmParams::default()
+        };
+        t.good = Some(good);
+        let lowered = FmmParams { order: 8, ..good };
+        assert!(t.cost_of(&lowered, true) > SWITCH_GAIN * t.cost_of(&good, true));
+        assert_eq!(t.choose(true, good.max_depth), lowered);
+        // Another walk a little cheaper than the lowered setting, but not by the margin: the
+        // lowered setting is kept.
+        t.counts.push(walk(0.4, 0.95e8));
+        assert_eq!(t.choose(true, good.max_depth), lowered);
+        // A lowered order that failed is not tried again; the next one up is.
+        t.failed.push(lowered);
+        assert_eq!(t.choose(true, good.max_depth), FmmParams { order: 9, ..good });
     }
 
     #[test]
