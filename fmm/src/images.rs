@@ -28,6 +28,7 @@ pub struct Transform {
 
 impl Transform {
     /// The identity.
+    #[inline]
     pub fn identity() -> Self {
         Self {
             rotation: Mat3::identity(),
@@ -69,21 +70,25 @@ impl Transform {
     }
 
     /// det R: +1 for proper motions, −1 for those that include a reflection.
+    #[inline]
     pub fn det(&self) -> f64 {
         if self.rotation.determinant() < 0.0 { -1.0 } else { 1.0 }
     }
 
     /// The image of a point, R x + t.
+    #[inline]
     pub fn point(&self, x: Vec3) -> Vec3 {
         self.rotation * x + self.translation
     }
 
     /// The image of a true vector (a dipole moment, a velocity), R v.
+    #[inline]
     pub fn vector(&self, v: Vec3) -> Vec3 {
         self.rotation * v
     }
 
     /// The image of a pseudovector (a vortex strength, a vorticity), det(R) R α.
+    #[inline]
     pub fn pseudovector(&self, a: Vec3) -> Vec3 {
         self.rotation * a * self.det()
     }

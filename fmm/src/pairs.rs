@@ -244,7 +244,6 @@ where
         sorted: cells.order.iter().map(|&i| positions[i]).collect(),
         cells: &cells,
         reach: Reach::new(grid, cutoff, cutoff2),
-        positions,
         symmetry,
         f: &f,
     };
@@ -272,7 +271,6 @@ struct Exchange<'a, F> {
     /// The positions in cell order (`sorted[e] = positions[cells.order[e]]`).
     sorted: Vec<Vec3>,
     reach: Reach,
-    positions: &'a [Vec3],
     symmetry: Symmetry,
     f: &'a F,
 }
@@ -310,7 +308,7 @@ impl<F> Exchange<'_, F> {
             let window = z_window(x, a + 1..ids.len(), x[a].z, self.reach.full_width());
             collect_within(x, window, &x[a], self.reach.cutoff2, found);
             for &b in found.iter() {
-                self.pair(ids[a], ids[b], &mut head[a], &mut tail[b - a - 1]);
+                self.pair((ids[a], &x[a]), (ids[b], &x[b]), &mut head[a], &mut tail[b - a - 1]);
             }
         }
     }
@@ -344,22 +342,25 @@ impl<F> Exchange<'_, F> {
                 found,
             );
             for &b in found.iter() {
-                self.pair(i_a, their_ids[b], slot_a, &mut theirs[b]);
+                self.pair((i_a, x_a), (their_ids[b], &their_x[b]), slot_a, &mut theirs[b]);
             }
         }
     }
 
-    fn pair<T>(&self, i_a: usize, i_b: usize, slot_a: &mut T, slot_b: &mut T)
+    /// One pair, given as (caller index, position) from the cell-ordered copy, which spares the
+    /// two reads of the caller's positions in caller order (the same values, so the same d).
+    #[inline]
+    fn pair<T>(&self, (i_a, x_a): (usize, &Vec3), (i_b, x_b): (usize, &Vec3), slot_a: &mut T, slot_b: &mut T)
     where
         T: Clone + AddAssign + SubAssign,
         F: Fn(usize, usize, Vec3, f64) -> T,
     {
-        let (i, j, slot_i, slot_j) = if i_a < i_b {
-            (i_a, i_b, slot_a, slot_b)
+        let (i, j, x_i, x_j, slot_i, slot_j) = if i_a < i_b {
+            (i_a, i_b, x_a, x_b, slot_a, slot_b)
         } else {
-            (i_b, i_a, slot_b, slot_a)
+            (i_b, i_a, x_b, x_a, slot_b, slot_a)
         };
-        let d = self.positions[i] - self.positions[j];
+        let d = x_i - x_j;
         let r2 = d.norm_squared();
         if r2 < self.reach.cutoff2 {
             let v = (self.f)(i, j, d, r2);
