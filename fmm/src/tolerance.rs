@@ -11,8 +11,10 @@
 //! * **Cost model.** The numbers of P2P pairs and M2L translations of every (θ, leaf) candidate are
 //!   counted by a dry dual-tree walk (no arithmetic) over one fine tree, whose cells with at most L
 //!   points stand in for the leaves of the tree with leaf size L (the trees split at the same bounding
-//!   box centres, so this is exact). Per-pair and per-term costs come from a microbenchmark of the
-//!   real P2P and M2L kernels on this machine.
+//!   box centres, so this is exact). One walk per θ serves the four leaf sizes at once (it visits
+//!   each pair of cells once for all the sizes that reach it), and translations are binned by
+//!   comparing ρ² with precomputed edges. Per-pair and per-term costs come from a microbenchmark of
+//!   the real P2P and M2L kernels on this machine.
 //! * **Control.** The cheapest candidate whose predicted error is below ε/`choose_margin` is run; the
 //!   result is accepted when the sampled error is below ε/`accept_margin`, otherwise the model is
 //!   refitted and the next candidate run (at most `max_tries`). Both margins are 2: the accept
@@ -72,7 +74,7 @@ use crate::kernel::{Kernel, Output};
 use crate::params::{FmmParams, MAX_ORDER, Par};
 use crate::sources::{Field, Sources};
 use crate::testing::SplitMix64;
-use crate::traversal::{order_for_log_ratio, pair_log_ratio};
+use crate::traversal::{THETA_CAP, order_for_log_ratio};
 use crate::tree::{Octree, TreeLimits, task_roots};
 
 /// How accurate an evaluation must be.
@@ -163,7 +165,8 @@ impl ErrorEstimate {
 }
 
 const THETAS: [f64; 5] = [0.3, 0.4, 0.5, 0.6, 0.7];
-const LEAVES: [usize; 4] = [32, 64, 128, 256];
+const LEAVES: [usize; N_LEAVES] = [32, 64, 128, 256];
+const N_LEAVES: usize = 4;
 /// Prior (a_u, a_∇u) and b: fitted to the N = 1e5 bench rows of validation/README.md for smooth
 /// strengths (b ≈ 1.1, a_∇u ≈ −4.9 … −5.6), with a made about 2.5× pessimistic; for white-noise
 /// strengths the prior is optimistic, which costs one more try on the first call.
@@ -724,20 +727,20 @@ impl Tuner {
         let roots = task_roots(&tgt, 96);
         let mut counts = Vec::new();
         for &theta in &THETAS {
-            for &leaf in &LEAVES {
-                let walk = DryWalk {
-                    src: &src,
-                    tgt: &tgt,
-                    theta,
-                    leaf,
-                    singular_beyond: kernel.singular_beyond_within(self.singular_tol()),
-                };
-                let per_task: Vec<WalkCounts> = match self.config.par {
-                    Par::Seq => roots.iter().map(|&r| walk.counted(r)).collect(),
-                    Par::Rayon => roots.par_iter().map(|&r| walk.counted(r)).collect(),
-                };
+            let walk = DryWalk {
+                src: &src,
+                tgt: &tgt,
+                theta,
+                singular_beyond: kernel.singular_beyond_within(self.singular_tol()),
+                edges: bin_edges(theta),
+            };
+            let per_task: Vec<[WalkCounts; N_LEAVES]> = match self.config.par {
+                Par::Seq => roots.iter().map(|&r| walk.counted(r)).collect(),
+                Par::Rayon => roots.par_iter().map(|&r| walk.counted(r)).collect(),
+            };
+            for (k, &leaf) in LEAVES.iter().enumerate() {
                 // Summed in task order: the same for every thread count.
-                let total = per_task.iter().fold(WalkCounts::ZERO, |a, c| a.add(c));
+                let total = per_task.iter().fold(WalkCounts::ZERO, |a, c| a.add(&c[k]));
                 let cells = (effective_cells(&src, leaf) + effective_cells(&tgt, leaf)) as f64;
                 counts.push(Counts {
                     theta,
@@ -807,9 +810,21 @@ struct DryWalk<'a> {
     src: &'a Octree,
     tgt: &'a Octree,
     theta: f64,
-    leaf: usize,
     /// [`Kernel::singular_beyond`]: M2L of cells at least this far apart are harmonic.
     singular_beyond: Option<f64>,
+    /// [`bin_edges`] of θ.
+    edges: [f64; L_BINS - 1],
+}
+
+/// ρ² at the lower edges of the histogram's bins 1..L_BINS. Bin k holds l = ln θ'/ln ρ ∈ [k/L,
+/// (k + 1)/L) (θ' = min(θ, [`THETA_CAP`]), as `traversal::pair_log_ratio`), and since ln ρ and
+/// ln θ' are negative, l ≥ k/L ⟺ ρ ≥ θ'^(L/k). A translation's bin is then the number of edges
+/// at or below its ρ², found without the logarithm and the square root per translation (the
+/// logarithm was 12 % of a tolerance-mode first call at N = 1e6, in the 20 dry walks). The edges
+/// rise with k; ρ ≥ θ' lands in the last bin, as l = 1 does.
+fn bin_edges(theta: f64) -> [f64; L_BINS - 1] {
+    let theta = theta.min(THETA_CAP);
+    std::array::from_fn(|i| theta.powf(2.0 * L_BINS as f64 / (i + 1) as f64))
 }
 
 /// What a dry walk counts: M2L translations by bin of ln θ / ln ρ, and P2P pairs.
@@ -839,36 +854,56 @@ impl WalkCounts {
 }
 
 impl DryWalk<'_> {
-    fn count(&self, a: u32, b: u32, out: &mut WalkCounts) {
+    /// The walks of every leaf size in [`LEAVES`] at once: `live` holds the bits of the leaf
+    /// sizes whose walk reaches the pair (a, b). They agree on the MAC, and part only where a
+    /// cell is a leaf for one size and not for another, so each pair of cells is visited once
+    /// for all the sizes that reach it (the four separate walks had visited the coarse pairs four
+    /// times, and the dry walks were 40 % of a first call at N = 1e6). The counts are those of
+    /// four separate walks: the same recursion per size, integer-valued sums.
+    fn count(&self, a: u32, b: u32, live: u8, out: &mut [WalkCounts; N_LEAVES]) {
         let (ca, cb) = (&self.tgt.cells[a as usize], &self.src.cells[b as usize]);
         let d2: f64 = (0..3).map(|k| (ca.center[k] - cb.center[k]).powi(2)).sum();
         let reach = ca.radius + cb.radius;
-        let leaf_a = ca.is_leaf() || ca.len() <= self.leaf;
-        let leaf_b = cb.is_leaf() || cb.len() <= self.leaf;
         if reach * reach < self.theta * self.theta * d2 {
-            let l = pair_log_ratio(self.theta, reach / d2.sqrt());
-            let bin = ((l * L_BINS as f64) as usize).min(L_BINS - 1);
-            out.m2l[bin] += 1.0;
-            let dist = d2.sqrt();
-            if self.singular_beyond.is_some_and(|far| dist - reach >= far) {
-                out.m2l_harmonic[bin] += 1.0;
+            let rho2 = reach * reach / d2;
+            let bin = self.edges.partition_point(|&e| e <= rho2);
+            let harmonic = self.singular_beyond.is_some_and(|far| d2.sqrt() - reach >= far);
+            let reached = out.iter_mut().enumerate().filter(|(k, _)| live & (1 << k) != 0);
+            for (_, o) in reached {
+                o.m2l[bin] += 1.0;
+                if harmonic {
+                    o.m2l_harmonic[bin] += 1.0;
+                }
             }
-        } else if leaf_a && leaf_b {
-            out.pairs += (ca.len() * cb.len()) as f64;
-        } else if leaf_b || (!leaf_a && ca.radius >= cb.radius) {
+            return;
+        }
+        let (mut split_a, mut split_b) = (0u8, 0u8);
+        for (k, &leaf) in LEAVES.iter().enumerate().filter(|(k, _)| live & (1 << k) != 0) {
+            let leaf_a = ca.is_leaf() || ca.len() <= leaf;
+            let leaf_b = cb.is_leaf() || cb.len() <= leaf;
+            if leaf_a && leaf_b {
+                out[k].pairs += (ca.len() * cb.len()) as f64;
+            } else if leaf_b || (!leaf_a && ca.radius >= cb.radius) {
+                split_a |= 1 << k;
+            } else {
+                split_b |= 1 << k;
+            }
+        }
+        if split_a != 0 {
             for &c in ca.child_ids() {
-                self.count(c, b, out);
+                self.count(c, b, split_a, out);
             }
-        } else {
+        }
+        if split_b != 0 {
             for &c in cb.child_ids() {
-                self.count(a, c, out);
+                self.count(a, c, split_b, out);
             }
         }
     }
 
-    fn counted(&self, root: u32) -> WalkCounts {
-        let mut out = WalkCounts::ZERO;
-        self.count(root, 0, &mut out);
+    fn counted(&self, root: u32) -> [WalkCounts; N_LEAVES] {
+        let mut out = [WalkCounts::ZERO; N_LEAVES];
+        self.count(root, 0, (1 << N_LEAVES) - 1, &mut out);
         out
     }
 }
@@ -1277,6 +1312,92 @@ mod tests {
             ..params
         };
         assert_eq!(t.settled_size(&other, true, 10_000), 128);
+    }
+
+    #[test]
+    fn one_walk_for_all_leaf_sizes_counts_what_separate_walks_count() {
+        // A walk with one live bit is the plain walk of that leaf size; the joint walk must give
+        // each size exactly those counts (integers, so equality is exact).
+        // N = 3e4: even at leaf 256 the task roots lie above the leaves (with fewer leaves than
+        // tasks they would not, and the walk from a root inside a leaf is not the evaluation's).
+        let c = crate::testing::cloud(crate::testing::Distribution::Helix, 30_000, 5);
+        let limits = TreeLimits {
+            leaf_size: LEAVES[0],
+            max_depth: crate::params::MAX_DEPTH,
+        };
+        let mut tree = Octree::default();
+        tree.rebuild(&c.positions, limits);
+        for theta in [0.3, 0.6] {
+            let walk = DryWalk {
+                src: &tree,
+                tgt: &tree,
+                theta,
+                singular_beyond: Some(4.0 * c.h()),
+                edges: bin_edges(theta),
+            };
+            let joint = walk.counted(0);
+            // Against the evaluations themselves: the interactions the traversal of the leaf-L
+            // tree counts, from the same task roots (the walk's exact counts).
+            let roots = task_roots(&tree, 96);
+            let per_task: Vec<_> = roots.iter().map(|&r| walk.counted(r)).collect();
+            let sources = crate::Sources::new(&c.positions).with_vortex(&c.alpha);
+            for (k, &leaf) in LEAVES.iter().enumerate() {
+                let total = per_task.iter().fold(WalkCounts::ZERO, |a, t| a.add(&t[k]));
+                let params = FmmParams {
+                    order: 4,
+                    theta,
+                    leaf_size: leaf,
+                    ..FmmParams::default()
+                };
+                let kernel = crate::Gaussian::new(c.h()).expect("valid sigma");
+                let mut fmm = crate::Fmm::new(kernel, params).expect("valid");
+                let (_, stats) = fmm
+                    .evaluate(&sources, crate::Targets::Sources, crate::Output::Velocity)
+                    .expect("valid");
+                assert_eq!(total.pairs as u64, stats.n_p2p_pairs, "θ {theta}, leaf {leaf}");
+                assert_eq!(
+                    total.m2l.iter().sum::<f64>() as u64,
+                    stats.n_m2l,
+                    "θ {theta}, leaf {leaf}"
+                );
+            }
+            for k in 0..N_LEAVES {
+                let mut alone = [WalkCounts::ZERO; N_LEAVES];
+                walk.count(0, 0, 1 << k, &mut alone);
+                assert!(alone[k].pairs > 0.0 && alone[k].m2l.iter().sum::<f64>() > 0.0);
+                let bits = |w: &WalkCounts| {
+                    let mut v = vec![w.pairs.to_bits()];
+                    v.extend(w.m2l.iter().chain(&w.m2l_harmonic).map(|x| x.to_bits()));
+                    v
+                };
+                assert_eq!(bits(&joint[k]), bits(&alone[k]), "θ {theta}, leaf {}", LEAVES[k]);
+                let untouched = bits(&WalkCounts::ZERO);
+                assert!(alone.iter().enumerate().all(|(j, w)| j == k || bits(w) == untouched));
+            }
+        }
+    }
+
+    #[test]
+    fn bin_edges_give_the_bins_of_the_log_ratio() {
+        // The bin of ρ by the edges equals ⌊L · ln θ'/ln ρ⌋ (capped at L − 1), the traversal's l,
+        // except within rounding of an edge: the two computations may round differently there,
+        // so ρ within 1e-12 relative of an edge is skipped.
+        use crate::traversal::pair_log_ratio;
+        for theta in THETAS {
+            let edges = bin_edges(theta);
+            assert!(edges.windows(2).all(|w| w[0] < w[1]));
+            let mut rng = crate::testing::SplitMix64::new(3);
+            for i in 0..20_000 {
+                let rho = if i == 0 { 0.0 } else { theta * rng.uniform().powi(3) };
+                let rho2 = rho * rho;
+                if edges.iter().any(|&e| (rho2 / e - 1.0).abs() < 1e-12) {
+                    continue;
+                }
+                let by_log = ((pair_log_ratio(theta, rho) * L_BINS as f64) as usize).min(L_BINS - 1);
+                let by_edges = edges.partition_point(|&e| e <= rho2);
+                assert_eq!(by_edges, by_log, "θ {theta}, ρ {rho}");
+            }
+        }
     }
 
     #[test]

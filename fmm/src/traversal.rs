@@ -283,9 +283,11 @@ pub(crate) fn pair_order(p: usize, theta: f64, rho: f64) -> usize {
     order_for_log_ratio(p, pair_log_ratio(theta, rho))
 }
 
+/// The θ' = min(θ, 0.75) of [`pair_log_ratio`]: beyond it the order still buys accuracy.
+pub(crate) const THETA_CAP: f64 = 0.75;
+
 /// l = ln θ' / ln ρ ∈ [0, 1] of [`pair_order`] (1: the full order; 0: a zero-radius pair).
 pub(crate) fn pair_log_ratio(theta: f64, rho: f64) -> f64 {
-    const THETA_CAP: f64 = 0.75;
     let theta = theta.min(THETA_CAP);
     if !(theta > 0.0) || !(rho < theta) {
         1.0
