@@ -11,8 +11,8 @@
 //! * **Cost model.** The numbers of P2P pairs and M2L translations of every (θ, leaf) candidate are
 //!   counted by a dry dual-tree walk (no arithmetic) over one fine tree, whose cells with at most L
 //!   points stand in for the leaves of the tree with leaf size L (the trees split at the same bounding
-//!   box centres, so this is exact). One walk per θ serves the four leaf sizes at once (it visits
-//!   each pair of cells once for all the sizes that reach it), and translations are binned by
+//!   box centres, so this is exact). One walk serves all 20 candidates at once (it visits each
+//!   pair of cells once for all the candidates that reach it), and translations are binned by
 //!   comparing ρ² with precomputed edges. Per-pair and per-term costs come from a microbenchmark of
 //!   the real P2P and M2L kernels on this machine.
 //! * **Control.** The cheapest candidate whose predicted error is below ε/`choose_margin` is run; the
@@ -164,7 +164,10 @@ impl ErrorEstimate {
     }
 }
 
-const THETAS: [f64; 5] = [0.3, 0.4, 0.5, 0.6, 0.7];
+const THETAS: [f64; N_THETAS] = [0.3, 0.4, 0.5, 0.6, 0.7];
+const N_THETAS: usize = 5;
+/// The dry walk's candidates, θ-major: walk i·N_LEAVES + k is (THETAS\[i\], LEAVES\[k\]).
+const N_WALKS: usize = N_THETAS * N_LEAVES;
 const LEAVES: [usize; N_LEAVES] = [32, 64, 128, 256];
 const N_LEAVES: usize = 4;
 /// Prior (a_u, a_∇u) and b: fitted to the N = 1e5 bench rows of validation/README.md for smooth
@@ -725,22 +728,24 @@ impl Tuner {
         let mut tgt = Octree::default();
         tgt.rebuild(problem.targets, limits);
         let roots = task_roots(&tgt, 96);
+        let walk = DryWalk {
+            src: &src,
+            tgt: &tgt,
+            singular_beyond: kernel.singular_beyond_within(self.singular_tol()),
+            theta2: THETAS.map(|t| t * t),
+            edges: THETAS.map(bin_edges),
+        };
+        let per_task: Vec<[WalkCounts; N_WALKS]> = match self.config.par {
+            Par::Seq => roots.iter().map(|&r| walk.counted(r)).collect(),
+            Par::Rayon => roots.par_iter().map(|&r| walk.counted(r)).collect(),
+        };
         let mut counts = Vec::new();
-        for &theta in &THETAS {
-            let walk = DryWalk {
-                src: &src,
-                tgt: &tgt,
-                theta,
-                singular_beyond: kernel.singular_beyond_within(self.singular_tol()),
-                edges: bin_edges(theta),
-            };
-            let per_task: Vec<[WalkCounts; N_LEAVES]> = match self.config.par {
-                Par::Seq => roots.iter().map(|&r| walk.counted(r)).collect(),
-                Par::Rayon => roots.par_iter().map(|&r| walk.counted(r)).collect(),
-            };
+        for (i, &theta) in THETAS.iter().enumerate() {
             for (k, &leaf) in LEAVES.iter().enumerate() {
                 // Summed in task order: the same for every thread count.
-                let total = per_task.iter().fold(WalkCounts::ZERO, |a, c| a.add(&c[k]));
+                let total = per_task
+                    .iter()
+                    .fold(WalkCounts::ZERO, |a, c| a.add(&c[i * N_LEAVES + k]));
                 let cells = (effective_cells(&src, leaf) + effective_cells(&tgt, leaf)) as f64;
                 counts.push(Counts {
                     theta,
@@ -809,11 +814,37 @@ fn effective_cells(tree: &Octree, leaf: usize) -> usize {
 struct DryWalk<'a> {
     src: &'a Octree,
     tgt: &'a Octree,
-    theta: f64,
     /// [`Kernel::singular_beyond`]: M2L of cells at least this far apart are harmonic.
     singular_beyond: Option<f64>,
-    /// [`bin_edges`] of θ.
-    edges: [f64; L_BINS - 1],
+    /// θ² of each of [`THETAS`], as the traversal's MAC forms it.
+    theta2: [f64; N_THETAS],
+    /// [`bin_edges`] of each of [`THETAS`].
+    edges: [[f64; L_BINS - 1]; N_THETAS],
+}
+
+/// The bits of one θ's walks (all leaf sizes) in a [`DryWalk`] mask.
+const THETA_BITS: u32 = (1 << N_LEAVES) - 1;
+
+/// The bits of one leaf size's walks (all θ) in a [`DryWalk`] mask.
+const LEAF_BITS: u32 = {
+    let mut bits = 0;
+    let mut i = 0;
+    while i < N_THETAS {
+        bits |= 1 << (i * N_LEAVES);
+        i += 1;
+    }
+    bits
+};
+
+/// The walk indices (bit positions) set in `mask`, ascending.
+fn walks_in(mut mask: u32) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        (mask != 0).then(|| {
+            let w = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            w
+        })
+    })
 }
 
 /// ρ² at the lower edges of the histogram's bins 1..L_BINS. Bin k holds l = ln θ'/ln ρ ∈ [k/L,
@@ -854,39 +885,61 @@ impl WalkCounts {
 }
 
 impl DryWalk<'_> {
-    /// The walks of every leaf size in [`LEAVES`] at once: `live` holds the bits of the leaf
-    /// sizes whose walk reaches the pair (a, b). They agree on the MAC, and part only where a
-    /// cell is a leaf for one size and not for another, so each pair of cells is visited once
-    /// for all the sizes that reach it (the four separate walks had visited the coarse pairs four
-    /// times, and the dry walks were 40 % of a first call at N = 1e6). The counts are those of
-    /// four separate walks: the same recursion per size, integer-valued sums.
-    fn count(&self, a: u32, b: u32, live: u8, out: &mut [WalkCounts; N_LEAVES]) {
+    /// The walks of every candidate (θ, leaf) at once: `live` holds the bits of the walks that
+    /// reach the pair (a, b) (bit i·N_LEAVES + k for THETAS\[i\], LEAVES\[k\]). A pair that the
+    /// MAC accepts at θ is accepted at every larger θ, and a cell that is a leaf at one size is
+    /// one at every larger size, so the walks part only where one accepts or stops and another
+    /// goes on: each pair of cells is visited once for all the walks that reach it. The 20
+    /// separate walks had been 40 % of a first call at N = 1e6. The counts are those of separate
+    /// walks: the same recursion per walk, integer-valued sums.
+    fn count(&self, a: u32, b: u32, live: u32, out: &mut [WalkCounts; N_WALKS]) {
         let (ca, cb) = (&self.tgt.cells[a as usize], &self.src.cells[b as usize]);
         let d2: f64 = (0..3).map(|k| (ca.center[k] - cb.center[k]).powi(2)).sum();
         let reach = ca.radius + cb.radius;
-        if reach * reach < self.theta * self.theta * d2 {
+        let mut accepted = 0;
+        for (i, &t2) in self.theta2.iter().enumerate() {
+            if reach * reach < t2 * d2 {
+                accepted |= THETA_BITS << (i * N_LEAVES);
+            }
+        }
+        let m2l = live & accepted;
+        if m2l != 0 {
             let rho2 = reach * reach / d2;
-            let bin = self.edges.partition_point(|&e| e <= rho2);
             let harmonic = self.singular_beyond.is_some_and(|far| d2.sqrt() - reach >= far);
-            let reached = out.iter_mut().enumerate().filter(|(k, _)| live & (1 << k) != 0);
-            for (_, o) in reached {
-                o.m2l[bin] += 1.0;
-                if harmonic {
-                    o.m2l_harmonic[bin] += 1.0;
+            for (i, edges) in self.edges.iter().enumerate() {
+                let bits = m2l & (THETA_BITS << (i * N_LEAVES));
+                if bits == 0 {
+                    continue;
+                }
+                let bin = edges.partition_point(|&e| e <= rho2);
+                for w in walks_in(bits) {
+                    out[w].m2l[bin] += 1.0;
+                    if harmonic {
+                        out[w].m2l_harmonic[bin] += 1.0;
+                    }
                 }
             }
+        }
+        let rest = live & !accepted;
+        if rest == 0 {
             return;
         }
-        let (mut split_a, mut split_b) = (0u8, 0u8);
-        for (k, &leaf) in LEAVES.iter().enumerate().filter(|(k, _)| live & (1 << k) != 0) {
+        let (mut split_a, mut split_b) = (0, 0);
+        for (k, &leaf) in LEAVES.iter().enumerate() {
+            let bits = rest & (LEAF_BITS << k);
+            if bits == 0 {
+                continue;
+            }
             let leaf_a = ca.is_leaf() || ca.len() <= leaf;
             let leaf_b = cb.is_leaf() || cb.len() <= leaf;
             if leaf_a && leaf_b {
-                out[k].pairs += (ca.len() * cb.len()) as f64;
+                for w in walks_in(bits) {
+                    out[w].pairs += (ca.len() * cb.len()) as f64;
+                }
             } else if leaf_b || (!leaf_a && ca.radius >= cb.radius) {
-                split_a |= 1 << k;
+                split_a |= bits;
             } else {
-                split_b |= 1 << k;
+                split_b |= bits;
             }
         }
         if split_a != 0 {
@@ -901,9 +954,9 @@ impl DryWalk<'_> {
         }
     }
 
-    fn counted(&self, root: u32) -> [WalkCounts; N_LEAVES] {
-        let mut out = [WalkCounts::ZERO; N_LEAVES];
-        self.count(root, 0, (1 << N_LEAVES) - 1, &mut out);
+    fn counted(&self, root: u32) -> [WalkCounts; N_WALKS] {
+        let mut out = [WalkCounts::ZERO; N_WALKS];
+        self.count(root, 0, (1 << N_WALKS) - 1, &mut out);
         out
     }
 }
@@ -1315,9 +1368,7 @@ mod tests {
     }
 
     #[test]
-    fn one_walk_for_all_leaf_sizes_counts_what_separate_walks_count() {
-        // A walk with one live bit is the plain walk of that leaf size; the joint walk must give
-        // each size exactly those counts (integers, so equality is exact).
+    fn one_walk_for_all_candidates_counts_what_separate_walks_and_evaluations_count() {
         // N = 3e4: even at leaf 256 the task roots lie above the leaves (with fewer leaves than
         // tasks they would not, and the walk from a root inside a leaf is not the evaluation's).
         let c = crate::testing::cloud(crate::testing::Distribution::Helix, 30_000, 5);
@@ -1327,22 +1378,44 @@ mod tests {
         };
         let mut tree = Octree::default();
         tree.rebuild(&c.positions, limits);
-        for theta in [0.3, 0.6] {
-            let walk = DryWalk {
-                src: &tree,
-                tgt: &tree,
-                theta,
-                singular_beyond: Some(4.0 * c.h()),
-                edges: bin_edges(theta),
-            };
-            let joint = walk.counted(0);
-            // Against the evaluations themselves: the interactions the traversal of the leaf-L
-            // tree counts, from the same task roots (the walk's exact counts).
-            let roots = task_roots(&tree, 96);
-            let per_task: Vec<_> = roots.iter().map(|&r| walk.counted(r)).collect();
-            let sources = crate::Sources::new(&c.positions).with_vortex(&c.alpha);
+        let walk = DryWalk {
+            src: &tree,
+            tgt: &tree,
+            singular_beyond: Some(4.0 * c.h()),
+            theta2: THETAS.map(|t| t * t),
+            edges: THETAS.map(bin_edges),
+        };
+        let bits = |w: &WalkCounts| {
+            let mut v = vec![w.pairs.to_bits()];
+            v.extend(w.m2l.iter().chain(&w.m2l_harmonic).map(|x| x.to_bits()));
+            v
+        };
+        // A walk with one live bit is the plain walk of that candidate; the joint walk must give
+        // each candidate exactly those counts (integer-valued sums, so the equality is exact),
+        // and touch no other.
+        let joint = walk.counted(0);
+        let untouched = bits(&WalkCounts::ZERO);
+        for w in 0..N_WALKS {
+            let mut alone = [WalkCounts::ZERO; N_WALKS];
+            walk.count(0, 0, 1 << w, &mut alone);
+            assert!(
+                alone[w].pairs > 0.0 && alone[w].m2l.iter().sum::<f64>() > 0.0,
+                "walk {w}"
+            );
+            assert_eq!(bits(&joint[w]), bits(&alone[w]), "walk {w}");
+            assert!(alone.iter().enumerate().all(|(v, a)| v == w || bits(a) == untouched));
+        }
+        // Against the evaluations themselves: the interactions the traversal of the leaf-L tree
+        // counts, from the same task roots (the walk's exact counts), at two of the θ.
+        let roots = task_roots(&tree, 96);
+        let per_task: Vec<_> = roots.iter().map(|&r| walk.counted(r)).collect();
+        let sources = crate::Sources::new(&c.positions).with_vortex(&c.alpha);
+        for i in [0, 3] {
             for (k, &leaf) in LEAVES.iter().enumerate() {
-                let total = per_task.iter().fold(WalkCounts::ZERO, |a, t| a.add(&t[k]));
+                let total = per_task
+                    .iter()
+                    .fold(WalkCounts::ZERO, |a, t| a.add(&t[i * N_LEAVES + k]));
+                let theta = THETAS[i];
                 let params = FmmParams {
                     order: 4,
                     theta,
@@ -1360,19 +1433,6 @@ mod tests {
                     stats.n_m2l,
                     "θ {theta}, leaf {leaf}"
                 );
-            }
-            for k in 0..N_LEAVES {
-                let mut alone = [WalkCounts::ZERO; N_LEAVES];
-                walk.count(0, 0, 1 << k, &mut alone);
-                assert!(alone[k].pairs > 0.0 && alone[k].m2l.iter().sum::<f64>() > 0.0);
-                let bits = |w: &WalkCounts| {
-                    let mut v = vec![w.pairs.to_bits()];
-                    v.extend(w.m2l.iter().chain(&w.m2l_harmonic).map(|x| x.to_bits()));
-                    v
-                };
-                assert_eq!(bits(&joint[k]), bits(&alone[k]), "θ {theta}, leaf {}", LEAVES[k]);
-                let untouched = bits(&WalkCounts::ZERO);
-                assert!(alone.iter().enumerate().all(|(j, w)| j == k || bits(w) == untouched));
             }
         }
     }
