@@ -9,8 +9,8 @@ mod common;
 use common::{
     EPS, HIGH_TOL, errors, fmm_stats, high_params, max_errors, params_leaf, points_in_box, rng, scalars, vectors,
 };
-use vortex_fmm::testing::{Distribution, cloud};
-use vortex_fmm::{Gaussian, Kernel, Output, RosenheadMoore, Singular, Sources, Targets, WinckelmansLeonard};
+use vortex_fmm::testing::{Cloud, Distribution, cloud};
+use vortex_fmm::{Gaussian, Kernel, Output, RosenheadMoore, Singular, Sources, Targets, Vec3, WinckelmansLeonard};
 
 const N: usize = 2000;
 const SIGMA_OVER_H: [f64; 4] = [0.5, 1.0, 4.0, 20.0];
@@ -253,13 +253,7 @@ fn velocity_only_output_equals_the_velocity_of_the_gradient_output() {
     let s = scalars(&mut rng, N_EXTRA, c.h().powi(3));
     let m = vectors(&mut rng, N_EXTRA, c.h().powi(4));
     let kernel = Gaussian::new(c.h()).expect("valid sigma");
-    for sources in [
-        Sources::new(&c.positions).with_vortex(&c.alpha),
-        Sources::new(&c.positions)
-            .with_vortex(&c.alpha)
-            .with_source(&s)
-            .with_dipole(&m),
-    ] {
+    for sources in vortices_alone_and_with_scalars(&c, &s, &m) {
         let params = params_leaf(8, SWEEP_THETA, SWEEP_LEAF);
         let with_gradient = common::fmm(kernel, params, &sources, Targets::Sources, Output::VelocityGradient);
         let velocity_only = common::fmm(kernel, params, &sources, Targets::Sources, Output::Velocity);
@@ -291,13 +285,7 @@ fn a_relaxed_singular_switch_moves_the_field_by_less_than_its_tolerance() {
     let s = scalars(&mut rng, N, 1.0);
     let m = vectors(&mut rng, N, c.h());
     let kernel = Gaussian::new(c.h()).expect("valid sigma");
-    for sources in [
-        Sources::new(&c.positions).with_vortex(&c.alpha),
-        Sources::new(&c.positions)
-            .with_vortex(&c.alpha)
-            .with_source(&s)
-            .with_dipole(&m),
-    ] {
+    for sources in vortices_alone_and_with_scalars(&c, &s, &m) {
         let base = params_leaf(8, SWEEP_THETA, SWEEP_LEAF);
         let default = common::fmm(kernel, base, &sources, Targets::Sources, Output::VelocityGradient);
         let exact = common::direct(&kernel, &sources, Targets::Sources, Output::VelocityGradient);
@@ -316,4 +304,15 @@ fn a_relaxed_singular_switch_moves_the_field_by_less_than_its_tolerance() {
             assert!(eu <= eu0 + tol && eg <= eg0 + tol, "tol {tol:e}: errors {eu:e}, {eg:e}");
         }
     }
+}
+
+/// The cloud's vortex strengths alone, and with the scalar sources `s` and dipoles `m` added.
+fn vortices_alone_and_with_scalars<'a>(c: &'a Cloud, s: &'a [f64], m: &'a [Vec3]) -> [Sources<'a>; 2] {
+    [
+        Sources::new(&c.positions).with_vortex(&c.alpha),
+        Sources::new(&c.positions)
+            .with_vortex(&c.alpha)
+            .with_source(s)
+            .with_dipole(m),
+    ]
 }
