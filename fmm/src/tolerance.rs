@@ -166,10 +166,10 @@ impl ErrorEstimate {
 
 const THETAS: [f64; N_THETAS] = [0.3, 0.4, 0.5, 0.6, 0.7];
 const N_THETAS: usize = 5;
-/// The dry walk's candidates, θ-major: walk i·N_LEAVES + k is (THETAS\[i\], LEAVES\[k\]).
-const N_WALKS: usize = N_THETAS * N_LEAVES;
 const LEAVES: [usize; N_LEAVES] = [32, 64, 128, 256];
 const N_LEAVES: usize = 4;
+/// The dry walk's candidates, θ-major: walk i·N_LEAVES + k is (THETAS\[i\], LEAVES\[k\]).
+const N_WALKS: usize = N_THETAS * N_LEAVES;
 /// Prior (a_u, a_∇u) and b: fitted to the N = 1e5 bench rows of validation/README.md for smooth
 /// strengths (b ≈ 1.1, a_∇u ≈ −4.9 … −5.6), with a made about 2.5× pessimistic; for white-noise
 /// strengths the prior is optimistic, which costs one more try on the first call.

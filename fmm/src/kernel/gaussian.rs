@@ -234,7 +234,7 @@ impl std::fmt::Debug for Gaussian {
 pub(crate) const SINGULAR_BEYOND_SIGMAS: f64 = 8.0;
 
 /// The largest relative difference between the Gaussian's pair factors D_1, D_2, D_3 at ρ = r/σ
-/// and the singular ones (those of D_3; D_2 and D_1 lack its ρ⁵ and ρ³ terms):
+/// and the singular ones (that of D_3; D_2 lacks its ρ⁵ term, D_1 its ρ³ and ρ⁵ terms):
 /// $$b(\rho)=\operatorname{erfc}\!\big(\rho/\sqrt2\big)+\sqrt{2/\pi}\;e^{-\rho^2/2}
 ///   \Big(\rho+\frac{\rho^3}{3}+\frac{\rho^5}{15}\Big),$$
 /// from the r-form recurrence (module doc): d_3 = −(15/4π)(1 − b) against the singular −15/(4π).
@@ -259,8 +259,8 @@ impl Kernel for Gaussian {
 
     /// The smallest ρσ with b(ρ) ≤ rel, by bisection, capped at 8σ, where b(ρ) =
     /// erfc(ρ/√2) + √(2/π) e^{−ρ²/2}(ρ + ρ³/3 + ρ⁵/15) bounds the relative differences of D_1,
-    /// D_2, D_3 from the singular factors (decreasing in ρ): 5.47σ for rel = 1e-4, 6.76σ for 1e-7 and the cap for
-    /// rel ≤ 2.4e-11. A `rel` that is not a positive number gets the cap.
+    /// D_2, D_3 from the singular factors (decreasing in ρ): 5.47σ for rel = 1e-4, 6.76σ for
+    /// 1e-7, and the cap for rel ≤ 2.4e-11. A `rel` that is not a positive number gets the cap.
     fn singular_beyond_within(&self, rel: f64) -> Option<f64> {
         if !(rel > singular_mismatch(SINGULAR_BEYOND_SIGMAS)) {
             return self.singular_beyond();
