@@ -95,6 +95,7 @@ class Fmm:
         leaf_size: Optional[int] = None,
         tol: Optional[float] = None,
         threads: Optional[int] = None,
+        singular_tol: Optional[float] = None,
     ) -> None: ...
     def evaluate(
         self,
@@ -115,7 +116,8 @@ class Fmm:
     @property
     def stats(self) -> Optional[dict]:
         """Diagnostics of the last evaluation: t_total_s, t_build_s, t_upward_s, t_interact_s,
-        n_m2l, n_p2p_pairs, depth, n_leaves, order, theta, leaf_size and, in tolerance mode,
+        n_m2l, n_p2p_pairs, depth, n_leaves, order, theta, leaf_size, singular_tol (None: the
+        kernel's own switch) and, in tolerance mode,
         est_err_u, est_err_gradu, est_met, est_n_check, est_n_pooled, est_tries. None before the first call."""
 
     @property

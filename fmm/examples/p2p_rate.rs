@@ -32,5 +32,14 @@ fn main() {
     ] {
         println!("singular {name}: {:.3e} pairs/s (1 thread)", rate(&Singular, m, out));
         println!("gaussian {name}: {:.3e} pairs/s (1 thread)", rate(&gaussian, m, out));
+        // Every pair beyond the singular switch (σ = h/100) or inside the core (σ = 100 h): the two
+        // ends of the Gaussian's chunk forms, between which an FMM near field lies.
+        for (label, scale) in [("h/100", 0.01), ("100 h", 100.0)] {
+            let g = Gaussian::new(scale * h).expect("positive sigma");
+            println!(
+                "gaussian σ = {label} {name}: {:.3e} pairs/s (1 thread)",
+                rate(&g, m, out)
+            );
+        }
     }
 }

@@ -9,6 +9,7 @@ struct VfmmOptions
     leaf_size::Int32
     tol::Float64
     threads::Int32
+    singular_tol::Float64
 end
 
 check(status) = status == 0 || error("vortex-fmm: ", unsafe_string(ccall((:vfmm_last_error, lib), Cstring, ())))
@@ -22,7 +23,7 @@ alpha = vcat((-sin.(phi) .* ds)', (cos.(phi) .* ds)', zeros(1, n))
 u = zeros(3, n)
 u_direct = zeros(3, n)
 
-options = Ref(VfmmOptions(10, 0.5, 64, 0.0, 0))
+options = Ref(VfmmOptions(10, 0.5, 64, 0.0, 0, 0.0))
 fmm = Ref{Ptr{Cvoid}}(C_NULL)
 check(ccall((:vfmm_create, lib), Int32, (Int32, Float64, Ref{VfmmOptions}, Ref{Ptr{Cvoid}}), 1, sigma, options, fmm))
 check(ccall((:vfmm_evaluate, lib), Int32,

@@ -18,6 +18,7 @@ module vortex_fmm
         integer(c_int32_t) :: leaf_size
         real(c_double) :: tol
         integer(c_int32_t) :: threads
+        real(c_double) :: singular_tol
     end type
 
     type, bind(c) :: vfmm_stats
@@ -28,6 +29,7 @@ module vortex_fmm
         integer(c_int64_t) :: n_m2l, n_p2p_pairs
         real(c_double) :: est_err_u, est_err_gradu
         integer(c_int32_t) :: est_met
+        real(c_double) :: singular_tol
     end type
 
     interface

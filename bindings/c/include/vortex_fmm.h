@@ -54,6 +54,10 @@ typedef struct vfmm_options {
     double tol;        /* > 0: tolerance mode, relative L2 error of u (and grad u) <= tol; order,
                           theta and leaf_size are then chosen by the engine. 0: fixed (default). */
     int32_t threads;   /* 0: every core (default); k > 0: a pool of k threads owned by the handle */
+    double singular_tol; /* fixed mode: in (0, 1), pairs whose kernel agrees with the singular one to
+                            this relative amount take the singular form (faster); 0: the kernel's
+                            own switch (default, 8 sigma for the Gaussian). Tolerance mode sets it
+                            to tol/10 itself and refuses another value. */
 } vfmm_options;
 
 /* Diagnostics of the last evaluation. */
@@ -67,6 +71,7 @@ typedef struct vfmm_stats {
     double est_err_u;      /* tolerance mode: sampled relative L2 error of u; -1 otherwise */
     double est_err_gradu;  /* tolerance mode: the same for grad u; -1 when not computed */
     int32_t est_met;       /* tolerance mode: 1 if the estimate met tol, 0 if not; -1 otherwise */
+    double singular_tol;   /* the singular switch's relative agreement used; 0: the kernel's own */
 } vfmm_stats;
 
 typedef struct VfmmFmm vfmm_fmm;       /* an evaluator (keeps its workspace between calls) */

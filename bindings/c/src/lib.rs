@@ -57,6 +57,10 @@ pub struct VfmmOptions {
     pub tol: f64,
     /// Threads: 0 for every core, else this many (a pool owned by the handle).
     pub threads: i32,
+    /// Fixed mode: in (0, 1), hand a pair to the singular kernel where the two agree to this
+    /// relative amount (`FmmParams::singular_tol`, faster); 0 for the kernel's own switch (8σ for
+    /// the Gaussian). Tolerance mode sets it itself (tol/10) and refuses another value.
+    pub singular_tol: f64,
 }
 
 /// Diagnostics of the last evaluation (`vfmm_stats` in C).
@@ -81,6 +85,9 @@ pub struct VfmmStats {
     pub est_err_gradu: f64,
     /// Tolerance mode: 1 when the estimate met the tolerance, 0 otherwise (−1 with fixed parameters).
     pub est_met: i32,
+    /// The relative agreement at which pairs were handed to the singular kernel (0: the kernel's
+    /// own switch).
+    pub singular_tol: f64,
 }
 
 /// An evaluator (`vfmm_fmm` in C): the engine, its workspace, an output buffer, the last stats.
@@ -357,12 +364,25 @@ fn accuracy(o: &VfmmOptions) -> Result<Accuracy, Failure> {
         )
     };
     if o.tol != 0.0 {
+        if o.singular_tol != 0.0 {
+            return Err(Failure(
+                VFMM_ERR_INVALID_PARAMS,
+                format!(
+                    "invalid FMM parameters: singular_tol = {} with tol = {}: tolerance mode sets the \
+                     singular switch itself (tol/10); leave singular_tol at 0",
+                    o.singular_tol, o.tol
+                ),
+            ));
+        }
         return Ok(Accuracy::Tolerance(o.tol));
     }
     Ok(Accuracy::Fixed(FmmParams {
         order: usize::try_from(o.order).map_err(|_| bad("order", o.order))?,
         theta: o.theta,
         leaf_size: usize::try_from(o.leaf_size).map_err(|_| bad("leaf_size", o.leaf_size))?,
+        // 0 (and only 0) selects the kernel's own switch; any other value, NaN included, goes to
+        // the engine's check of (0, 1).
+        singular_tol: (o.singular_tol != 0.0).then_some(o.singular_tol),
         ..FmmParams::default()
     }))
 }
@@ -377,6 +397,7 @@ pub extern "C" fn vfmm_default_options() -> VfmmOptions {
         leaf_size: d.leaf_size as i32,
         tol: 0.0,
         threads: 0,
+        singular_tol: 0.0,
     }
 }
 
@@ -555,6 +576,7 @@ pub unsafe extern "C" fn vfmm_last_stats(fmm: *const VfmmFmm, out: *mut VfmmStat
             est_err_u: e.map_or(-1.0, |e| e.err_u),
             est_err_gradu: e.and_then(|e| e.err_gradu).unwrap_or(-1.0),
             est_met: e.map_or(-1, |e| i32::from(e.met)),
+            singular_tol: s.params.singular_tol.unwrap_or(0.0),
         };
         // SAFETY: non-null and writable by the caller's guarantee.
         unsafe { *out = stats };

@@ -1,6 +1,7 @@
 //! The C header `include/vortex_fmm.h` (and the Fortran module) against the Rust exports: every
 //! exported function is declared and vice versa, every status and kernel code has the same value,
-//! and the `#[repr(C)]` structs list the same fields in the same order.
+//! and the `#[repr(C)]` structs list the same fields in the same order (in C, Fortran and the
+//! Julia example's copy of the options).
 
 use std::collections::BTreeSet;
 
@@ -13,6 +14,7 @@ use vortex_fmm_c::{
 const HEADER: &str = include_str!("../include/vortex_fmm.h");
 const FORTRAN: &str = include_str!("../include/vortex_fmm.f90");
 const SOURCE: &str = include_str!("../src/lib.rs");
+const JULIA: &str = include_str!("../examples/ring.jl");
 
 const CODES: [(&str, i32); 13] = [
     ("VFMM_OK", VFMM_OK),
@@ -111,4 +113,43 @@ fn structs_have_the_same_fields_in_the_same_order() {
         assert!(a.len() >= 5);
         assert_eq!(a, b, "{c}");
     }
+}
+
+/// The field names between the line `opener` and the next line `end` (Fortran `type, bind(c) ::
+/// x` … `end type`: `kind :: a, b`; Julia `struct X` … `end`: `a::T`).
+fn block_fields(text: &str, opener: &str, end: &str) -> Vec<String> {
+    let start = text.find(opener).unwrap_or_else(|| panic!("no {opener}"));
+    text[start + opener.len()..]
+        .lines()
+        .map(str::trim)
+        .take_while(|l| *l != end)
+        .filter(|l| !l.is_empty())
+        .flat_map(|l| {
+            let names = match l.split_once("::") {
+                Some((kind, names)) if kind.contains('(') => names,
+                Some((name, _)) => name,
+                None => panic!("not a field: {l}"),
+            };
+            names.split(',').map(|n| n.trim().to_string()).collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+#[test]
+fn fortran_and_julia_copies_of_the_structs_match() {
+    for (fortran, rust) in [
+        ("type, bind(c) :: vfmm_options", "pub struct VfmmOptions {"),
+        ("type, bind(c) :: vfmm_stats", "pub struct VfmmStats {"),
+    ] {
+        assert_eq!(
+            block_fields(FORTRAN, fortran, "end type"),
+            fields(SOURCE, rust),
+            "{fortran}"
+        );
+    }
+    assert_eq!(
+        block_fields(JULIA, "struct VfmmOptions", "end"),
+        fields(SOURCE, "pub struct VfmmOptions {"),
+        "ring.jl"
+    );
 }

@@ -126,6 +126,22 @@ static void test_fmm_against_c_loop(void) {
     CHECK(vfmm_last_stats(fmm, &s) == VFMM_OK && s.order == 12 && s.n_m2l > 0 && s.est_met == -1,
           "stats order %d m2l %llu", s.order, (unsigned long long)s.n_m2l);
 
+    /* The singular switch relaxed to 1e-7 per pair (6.8 sigma instead of 8): it moves the field by
+     * less than 1e-7 relative (each pair's contribution changes by at most that), so the 1e-6 bound
+     * above still holds; the stats report the switch used. */
+    vfmm_options orelax = o;
+    orelax.singular_tol = 1e-7;
+    vfmm_fmm *frelax = NULL;
+    CHECK(vfmm_create(VFMM_KERNEL_GAUSSIAN, sigma, &orelax, &frelax) == VFMM_OK, "create relaxed: %s", vfmm_last_error());
+    CHECK(vfmm_evaluate(frelax, n, x, a, NULL, NULL, n, NULL, NULL, u, g) == VFMM_OK, "evaluate relaxed");
+    CHECK(rel_l2(3 * n, u, ur) < 1e-6 && rel_l2(9 * n, g, gr) < 1e-6, "relaxed switch errors %g %g",
+          rel_l2(3 * n, u, ur), rel_l2(9 * n, g, gr));
+    CHECK(vfmm_last_stats(frelax, &s) == VFMM_OK && s.singular_tol == 1e-7, "relaxed stats %g", s.singular_tol);
+    vfmm_free(frelax);
+    CHECK(vfmm_last_stats(fmm, &s) == VFMM_OK && s.singular_tol == 0.0, "default switch stats %g", s.singular_tol);
+    st = vfmm_evaluate(fmm, n, x, a, NULL, NULL, n, NULL, NULL, u, g);
+    CHECK(st == VFMM_OK, "evaluate again: %s", vfmm_last_error());
+
     /* Velocity only: the velocity of the gradient call to round-off (with the gradient the Gaussian
      * pair loop picks its form per chunk of sources, so the bits may differ; 1e-14 is a few ulps). */
     double *u2 = malloc(3 * n * sizeof *u2);
@@ -156,6 +172,8 @@ static void test_fmm_against_c_loop(void) {
     printf("tolerance 1e-6: chose p=%d theta=%.2f leaf=%d, err u %.2e, err grad u %.2e\n", s.order, s.theta,
            s.leaf_size, eu, eg);
     CHECK(eu <= 1e-6 && eg <= 1e-6, "tolerance errors %g %g", eu, eg);
+    /* Tolerance mode gives the singular switch a tenth of its tolerance. */
+    CHECK(fabs(s.singular_tol - 1e-7) <= 1e-22, "tolerance mode's singular_tol %g", s.singular_tol);
     vfmm_free(ft);
     vfmm_free(fmm);
     free(x), free(a), free(u), free(g), free(ur), free(gr), free(ud), free(gd), free(u2);
@@ -236,6 +254,15 @@ static void test_errors(void) {
     o = vfmm_default_options();
     o.tol = 2.0;
     expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, &o, &fmm), VFMM_ERR_INVALID_PARAMS, "tolerance", "tol");
+    o = vfmm_default_options();
+    o.singular_tol = 1.5;
+    expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, &o, &fmm), VFMM_ERR_INVALID_PARAMS, "singular_tol = 1.5",
+           "singular_tol");
+    o = vfmm_default_options();
+    o.tol = 1e-6;
+    o.singular_tol = 1e-7;
+    expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, &o, &fmm), VFMM_ERR_INVALID_PARAMS, "leave singular_tol at 0",
+           "singular_tol with tol");
     o = vfmm_default_options();
     o.threads = -1;
     expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, &o, &fmm), VFMM_ERR_INVALID_PARAMS, "threads", "threads");

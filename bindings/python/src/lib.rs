@@ -342,6 +342,7 @@ fn stats_dict<'py>(py: Python<'py>, s: &Stats) -> PyResult<Bound<'py, PyDict>> {
     d.set_item("order", s.params.order)?;
     d.set_item("theta", s.params.theta)?;
     d.set_item("leaf_size", s.params.leaf_size)?;
+    d.set_item("singular_tol", s.params.singular_tol)?;
     if let Some(e) = &s.estimate {
         d.set_item("est_err_u", e.err_u)?;
         d.set_item("est_err_gradu", e.err_gradu)?;
@@ -364,6 +365,9 @@ fn kernel_spec(kernel: &str, sigma: Option<f64>) -> PyResult<KernelSpec> {
 /// `Fmm(kernel="gaussian", sigma=0.05, order=8, theta=0.5)` fixes the expansion order and the
 /// opening angle; `Fmm(kernel="gaussian", sigma=0.05, tol=1e-6)` lets the engine choose them so that
 /// the relative L2 errors of u and ∇u are ≤ tol (checked on a sample of targets; see `stats`).
+/// With fixed parameters, `singular_tol=1e-7` hands a particle pair to the singular kernel where
+/// the mollified one agrees with it to that relative amount (faster; the default None keeps the
+/// kernel's own switch, 8σ for the Gaussian); tolerance mode sets it to tol/10 itself.
 /// Kernels: "gaussian" (σ = standard deviation), "singular", "rosenhead-moore",
 /// "winckelmans-leonard" (σ = core radius δ). `threads=None` uses every core.
 #[pyclass(module = "vortex_fmm")]
@@ -377,7 +381,7 @@ struct Fmm {
 #[pymethods]
 impl Fmm {
     #[new]
-    #[pyo3(signature = (kernel = "gaussian", sigma = None, *, order = None, theta = None, leaf_size = None, tol = None, threads = None))]
+    #[pyo3(signature = (kernel = "gaussian", sigma = None, *, order = None, theta = None, leaf_size = None, tol = None, threads = None, singular_tol = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         kernel: &str,
@@ -387,13 +391,15 @@ impl Fmm {
         leaf_size: Option<usize>,
         tol: Option<f64>,
         threads: Option<usize>,
+        singular_tol: Option<f64>,
     ) -> PyResult<Self> {
         let spec = kernel_spec(kernel, sigma)?;
         let accuracy = match tol {
             Some(eps) => {
-                if order.is_some() || theta.is_some() || leaf_size.is_some() {
+                if order.is_some() || theta.is_some() || leaf_size.is_some() || singular_tol.is_some() {
                     return Err(InvalidParamsError::new_err(
-                        "give either tol (tolerance mode) or order/theta/leaf_size (fixed parameters), not both",
+                        "give either tol (tolerance mode) or order/theta/leaf_size/singular_tol (fixed \
+                         parameters), not both; tolerance mode sets singular_tol to tol/10 itself",
                     ));
                 }
                 Accuracy::Tolerance(eps)
@@ -404,6 +410,7 @@ impl Fmm {
                     order: order.unwrap_or(d.order),
                     theta: theta.unwrap_or(d.theta),
                     leaf_size: leaf_size.unwrap_or(d.leaf_size),
+                    singular_tol,
                     ..d
                 })
             }

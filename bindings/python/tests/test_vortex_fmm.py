@@ -179,6 +179,22 @@ def test_images_transforms_and_lattice():
     np.testing.assert_allclose(r, rotation([1, 0, 0], math.pi / 2), atol=1e-15)
 
 
+def test_relaxed_singular_switch_stays_within_its_tolerance(cloud):
+    # singular_tol = 1e-7 changes each pair's contribution by at most 1e-7 of itself (the switch
+    # moves from 8σ to 6.8σ), so on top of the tight setting's 1.4e-8 the error stays below
+    # TIGHT_BOUND; the field moves (measured 4e-11 in ∇u: few pairs lie between 6.8σ and 8σ here),
+    # so the switch was used, and the stats report it.
+    x, alpha, source, sigma = cloud
+    u_np, g_np = numpy_direct(x, alpha, source, sigma, x)
+    own = vf.Fmm("gaussian", sigma=sigma, **TIGHT)
+    relaxed = vf.Fmm("gaussian", sigma=sigma, singular_tol=1e-7, **TIGHT)
+    u0, g0 = own.evaluate(x, alpha, source, gradient=True)
+    u, g = relaxed.evaluate(x, alpha, source, gradient=True)
+    assert rel(u, u_np) < TIGHT_BOUND and rel(g, g_np) < TIGHT_BOUND
+    assert 0.0 < rel(g, g0) <= 1e-7
+    assert relaxed.stats["singular_tol"] == 1e-7 and own.stats["singular_tol"] is None
+
+
 def test_tolerance_mode_meets_tolerance(cloud):
     # The engine checks 512 sampled targets (here all 600 are sampled or nearly so) and returns
     # only a result whose estimate is below tol / 2; the measured error must be below tol.
@@ -190,6 +206,7 @@ def test_tolerance_mode_meets_tolerance(cloud):
     assert s["est_met"] and max(s["est_err_u"], s["est_err_gradu"]) <= 1e-6
     assert rel(u, u_ref) <= 1e-6 and rel(g, g_ref) <= 1e-6
     assert fmm.tol == 1e-6 and fmm.params == (s["order"], s["theta"], s["leaf_size"])
+    assert s["singular_tol"] == pytest.approx(1e-7, rel=1e-12)  # a tenth of tol, set by the engine
 
 
 @pytest.mark.parametrize("kernel", vf.KERNELS)
@@ -337,7 +354,8 @@ def test_wrong_shapes(cloud):
 
 def test_invalid_params():
     cases = [dict(order=99), dict(theta=1.5), dict(theta=-0.1), dict(leaf_size=0), dict(tol=0.0), dict(tol=2.0),
-             dict(tol=1e-6, order=5), dict(threads=0)]
+             dict(tol=1e-6, order=5), dict(threads=0), dict(singular_tol=0.0), dict(singular_tol=1.0),
+             dict(tol=1e-6, singular_tol=1e-7)]
     for kw in cases:
         with pytest.raises(vf.InvalidParamsError):
             vf.Fmm("gaussian", sigma=0.1, **kw)
