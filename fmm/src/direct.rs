@@ -17,7 +17,7 @@ use rayon::prelude::{IndexedParallelIterator, IntoParallelRefMutIterator, Parall
 use crate::error::FmmError;
 use crate::geom::{Mat3, Vec3};
 use crate::images::{ImageSources, Images};
-use crate::kernel::{Kernel, Output, PairFactorLanes, PairFactors, switch_r2};
+use crate::kernel::{Kernel, Output, PairFactors, Singular, switch_r2};
 use crate::params::Par;
 use crate::sources::{Field, Sources, Targets};
 
@@ -257,28 +257,63 @@ fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, co
 ) {
     // Chunk forms pay off with the gradient (Gaussian u + ∇u: 1.0e8 → 1.45e8 pairs/s in
     // `p2p_rate`, 10–15 % off the FMM at N = 1e5); for velocity alone the fused loop was faster
-    // (1.6e8 against 1.26e8 pairs/s), so it keeps the per-lane call (ARCHITECTURE.md).
-    let chunked = GRAD && kernel.has_chunk_forms();
-    let factors = if chunked {
-        let r2: [f64; LANES] = std::array::from_fn(|l| {
+    // (1.6e8 against 1.26e8 pairs/s), so it keeps the per-lane call (ARCHITECTURE.md), except
+    // that a chunk wholly beyond the evaluation's switch takes the singular factors (the kernel
+    // agrees with them there by the switch's definition): velocity-only near fields are mostly
+    // such chunks. Each case is its own loop, so that each vectorises.
+    let chunk_r2 = || -> [f64; LANES] {
+        std::array::from_fn(|l| {
             let r = [x[0] - c.y[0][l], x[1] - c.y[1][l], x[2] - c.y[2][l]];
             r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
-        });
-        kernel.pair_factor_lanes(&r2, singular_r2)
-    } else {
-        PairFactorLanes::default()
+        })
     };
+    if GRAD && kernel.has_chunk_forms() {
+        let f = kernel.pair_factor_lanes(&chunk_r2(), singular_r2);
+        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |l, _| PairFactors {
+            d1: f.d1[l],
+            d2: f.d2[l],
+            d3: f.d3[l],
+        });
+        return;
+    }
+    // Only kernels with chunk forms test for it: the test slowed the singular kernel's fused loop
+    // by 17–25 % (it has nothing to gain). No switch (∞), or one at 0 (a core size so small that
+    // the switch underflowed): the kernel's own factors, which then must stay the exact ones.
+    let has_switch = kernel.has_chunk_forms() && singular_r2.is_finite() && singular_r2 > 0.0;
+    if has_switch && min_lanes(&chunk_r2()) >= singular_r2 {
+        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |_, r2| Singular.pair_factors(r2));
+    } else {
+        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |_, r2| kernel.pair_factors(r2));
+    }
+}
+
+/// The smallest of a chunk's values (not NaN: inputs are validated), by halving, so that the
+/// comparisons run as three vector min instructions rather than a chain of eight.
+#[inline(always)]
+fn min_lanes(v: &[f64; LANES]) -> f64 {
+    let mut m = *v;
+    let mut width = LANES / 2;
+    while width > 0 {
+        for l in 0..width {
+            m[l] = if m[l + width] < m[l] { m[l + width] } else { m[l] };
+        }
+        width /= 2;
+    }
+    m[0]
+}
+
+/// Adds the chunk's pair fields to the lane accumulators, with the pair factors of lane l at
+/// squared separation r2 from `factors(l, r2)`.
+#[inline(always)]
+fn accumulate<const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
+    c: &Chunk<VORT, SRC, DIP>,
+    x: [f64; 3],
+    acc: &mut Acc,
+    factors: impl Fn(usize, f64) -> PairFactors,
+) {
     for l in 0..LANES {
         let r = [x[0] - c.y[0][l], x[1] - c.y[1][l], x[2] - c.y[2][l]];
-        let f = if chunked {
-            PairFactors {
-                d1: factors.d1[l],
-                d2: factors.d2[l],
-                d3: factors.d3[l],
-            }
-        } else {
-            kernel.pair_factors(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-        };
+        let f = factors(l, r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
         if VORT {
             let a = [c.a[0][l], c.a[1][l], c.a[2][l]];
             let rxa = [
@@ -453,6 +488,40 @@ mod tests {
         let gaussian = Gaussian::new(0.3).expect("valid sigma");
         check_fd(&gaussian, &sources, &probes);
         check_fd(&Singular, &sources, &probes);
+    }
+
+    /// Velocity alone: a chunk of 8 sources wholly beyond the switch takes the singular factors,
+    /// so targets ≥ 8σ from every source get the singular kernel's sum bitwise (the same factors in
+    /// the same order), for vortices, sources and dipoles. A chunk with one source inside the
+    /// switch keeps the Gaussian: its velocity differs from the singular one by much more than
+    /// the 3e-11 beyond the switch (the inner source sits at 2σ, where D_1 is 26 % below the
+    /// singular one, and it dominates the sum).
+    #[test]
+    fn velocity_chunks_beyond_the_switch_take_the_singular_factors() {
+        let mut rng = SplitMix64::new(9);
+        let n = 64;
+        let x: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
+        let a: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
+        let s: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+        let m: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
+        let sources = Sources::new(&x).with_vortex(&a).with_source(&s).with_dipole(&m);
+        let sigma = 0.05;
+        let gaussian = Gaussian::new(sigma).expect("valid sigma");
+        // Unit ball of sources, targets at radius 1.5: at least 0.5 = 10σ from each source.
+        let far: Vec<Vec3> = (0..10).map(|_| rng.in_ball().normalize() * 1.5).collect();
+        let near = [x[3] + Vec3::new(2.0 * sigma, 0.0, 0.0)];
+        let velocity = |k: &dyn Fn(Targets<'_>) -> Result<Field, FmmError>, t: &[Vec3]| {
+            k(Targets::Points(t)).expect("valid").velocity
+        };
+        let g = |t: Targets<'_>| evaluate(&gaussian, &sources, t, Output::Velocity, Par::Seq);
+        let sg = |t: Targets<'_>| evaluate(&Singular, &sources, t, Output::Velocity, Par::Seq);
+        for (i, (ug, us)) in velocity(&g, &far).iter().zip(velocity(&sg, &far)).enumerate() {
+            for c in 0..3 {
+                assert_eq!(ug[c].to_bits(), us[c].to_bits(), "target {i}, component {c}");
+            }
+        }
+        let (ug, us) = (velocity(&g, &near)[0], velocity(&sg, &near)[0]);
+        assert!((ug - us).norm() > 1e-3 * us.norm(), "{ug:?} vs {us:?}");
     }
 
     fn check_fd<K: Kernel>(kernel: &K, sources: &Sources<'_>, probes: &[Vec3]) {
