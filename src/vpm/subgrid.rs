@@ -31,7 +31,7 @@ use vortex_fmm::{Images, Par, Vec3};
 
 use crate::vpm::error::VpmError;
 use crate::vpm::particles::Particles;
-use crate::vpm::viscous::{check_cutoff, zeta};
+use crate::vpm::viscous::{Zeta, check_cutoff};
 
 /// Cottet's dimensionless constant C for a Smagorinsky-equivalent constant C_s (filter width σ):
 /// C = (3π/5) C_s², from the simple-shear calibration of the [module docs](self).
@@ -73,16 +73,17 @@ pub fn cottet(
     let c = cottet_coefficient(cs) / (sigma * sigma);
     let (x, a, v) = (&p.x, &p.alpha, &p.volume);
     let cutoff = cutoff_sigmas * sigma;
+    let core = Zeta::new(sigma);
     let rates = if images.is_trivial() {
         // d = x_i − x_j, so (u_j − u_i)·(x_j − x_i) = −(u_j − u_i)·d.
         pair_exchange(x, cutoff, Symmetry::Antisymmetric, par, |i, j, d, r2| {
             let weight = (u[j] - u[i]).dot(&d).abs();
-            (a[j] * v[i] - a[i] * v[j]) * (c * weight * zeta(r2, sigma))
+            (a[j] * v[i] - a[i] * v[j]) * (c * weight * core.at(r2))
         })?
     } else {
         pair_sum(x, x, images, cutoff, par, |i, j, t, d, r2| {
             let weight = (t.vector(u[j]) - u[i]).dot(&d).abs();
-            (t.pseudovector(a[j]) * v[i] - a[i] * v[j]) * (c * weight * zeta(r2, sigma))
+            (t.pseudovector(a[j]) * v[i] - a[i] * v[j]) * (c * weight * core.at(r2))
         })?
     };
     Ok(rates)
@@ -92,6 +93,7 @@ pub fn cottet(
 mod tests {
     use super::*;
     use crate::vpm::scenes::gaussian_blob;
+    use crate::vpm::viscous::zeta;
 
     /// A small random cloud with random strengths, volumes and velocities (a fixed LCG).
     fn cloud(n: usize, seed: u64) -> (Particles, Vec<Vec3>) {

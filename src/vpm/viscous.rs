@@ -30,7 +30,33 @@ pub(crate) fn check_cutoff(what: &'static str, cutoff_sigmas: f64) -> Result<(),
 
 /// ζ_σ(r) for r² = `r2`: the Gaussian core of standard deviation σ.
 pub fn zeta(r2: f64, sigma: f64) -> f64 {
-    (-0.5 * r2 / (sigma * sigma)).exp() / (TAU.powf(1.5) * sigma.powi(3))
+    Zeta::new(sigma).at(r2)
+}
+
+/// ζ_σ with its constants computed once, for the pair loops (one multiplication and one
+/// exponential per pair instead of a division and a power as well).
+#[derive(Clone, Copy, Debug)]
+pub struct Zeta {
+    /// (2π)^(−3/2) σ⁻³.
+    peak: f64,
+    /// −1/(2σ²).
+    exponent: f64,
+}
+
+impl Zeta {
+    /// The core of standard deviation `sigma`.
+    pub fn new(sigma: f64) -> Self {
+        Self {
+            peak: 1.0 / (TAU.powf(1.5) * sigma.powi(3)),
+            exponent: -0.5 / (sigma * sigma),
+        }
+    }
+
+    /// ζ_σ at squared distance `r2`.
+    #[inline]
+    pub fn at(&self, r2: f64) -> f64 {
+        self.peak * (self.exponent * r2).exp()
+    }
 }
 
 /// The PSE rates dα_p/dt of the particles (and their `images`), for kinematic viscosity `nu` and a
@@ -51,13 +77,14 @@ pub fn pse(p: &Particles, nu: f64, cutoff_sigmas: f64, images: &Images, par: Par
     let c = 2.0 * nu / (sigma * sigma);
     let (x, a, v) = (&p.x, &p.alpha, &p.volume);
     let cutoff = cutoff_sigmas * sigma;
+    let core = Zeta::new(sigma);
     let rates = if images.is_trivial() {
         pair_exchange(x, cutoff, Symmetry::Antisymmetric, par, |i, j, _d, r2| {
-            (a[j] * v[i] - a[i] * v[j]) * (c * zeta(r2, sigma))
+            (a[j] * v[i] - a[i] * v[j]) * (c * core.at(r2))
         })?
     } else {
         pair_sum(x, x, images, cutoff, par, |i, j, t, _d, r2| {
-            (t.pseudovector(a[j]) * v[i] - a[i] * v[j]) * (c * zeta(r2, sigma))
+            (t.pseudovector(a[j]) * v[i] - a[i] * v[j]) * (c * core.at(r2))
         })?
     };
     Ok(rates)
