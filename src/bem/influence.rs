@@ -76,7 +76,6 @@ pub fn influence(panel: &Panel, p: Vec3, side: Side, far: f64) -> Influence {
     let pp = if in_plane { p - n * z_raw } else { p };
     let r: [Vec3; 4] = panel.vertices.map(|q| pp - q);
     let rn: [f64; 4] = r.map(|v| v.norm());
-    let mut omega = 0.0;
     let mut sum_dl = 0.0;
     let mut grad_edges = Vec3::zeros();
     let mut grad_omega = Vec3::zeros();
@@ -105,21 +104,7 @@ pub fn influence(panel: &Panel, p: Vec3, side: Side, far: f64) -> Influence {
             grad_omega += cross * ((a + b) / den);
         }
     }
-    if !in_plane {
-        // Solid angle by triangles (0, k, k + 1) of the fan.
-        for k in 1..3 {
-            let (r1, r2, r3) = (r[0], r[k], r[k + 1]);
-            let (a, b, c) = (rn[0], rn[k], rn[k + 1]);
-            let numerator = r1.dot(&r2.cross(&r3));
-            let denominator = a * b * c + r1.dot(&r2) * c + r1.dot(&r3) * b + r2.dot(&r3) * a;
-            omega += 2.0 * numerator.atan2(denominator);
-        }
-    } else if inside_polygon(panel, pp) {
-        omega = match side {
-            Side::Outer => std::f64::consts::TAU,
-            Side::Inner => -std::f64::consts::TAU,
-        };
-    }
+    let omega = solid_angle(panel, pp, &r, &rn, in_plane, side);
     let integral = sum_dl - z * omega;
     let grad_integral = -grad_edges - n * omega;
     Influence {
@@ -127,6 +112,49 @@ pub fn influence(panel: &Panel, p: Vec3, side: Side, far: f64) -> Influence {
         doublet_phi: INV_4PI * omega,
         source_u: grad_integral * (-INV_4PI),
         doublet_u: grad_omega * (-INV_4PI),
+    }
+}
+
+/// The potential of a unit doublet on `panel` at `p`: [`influence`]'s `doublet_phi`, bit for bit,
+/// without the source and the velocities (no logarithms, no edge sums). The wake's part of the
+/// system needs only this.
+pub fn doublet_potential(panel: &Panel, p: Vec3, side: Side, far: f64) -> f64 {
+    let rel = p - panel.centroid;
+    let dist = rel.norm();
+    if dist > far * panel.diameter {
+        let r3 = dist * dist * dist;
+        return INV_4PI * panel.area * panel.normal.dot(&rel) / r3;
+    }
+    let n = panel.normal;
+    let z_raw = n.dot(&rel);
+    let in_plane = z_raw.abs() <= 1e-12 * panel.diameter;
+    let pp = if in_plane { p - n * z_raw } else { p };
+    let r: [Vec3; 4] = panel.vertices.map(|q| pp - q);
+    let rn: [f64; 4] = r.map(|v| v.norm());
+    INV_4PI * solid_angle(panel, pp, &r, &rn, in_plane, side)
+}
+
+/// The solid angle Ω the panel subtends at `pp` (on the plane when `in_plane`), from the vertex
+/// vectors `r` = pp − Q_k and their lengths `rn`: by the triangles (0, k, k + 1) of the fan
+/// (Van Oosterom & Strackee 1983), ±2π inside the polygon in its plane by `side`, 0 outside.
+fn solid_angle(panel: &Panel, pp: Vec3, r: &[Vec3; 4], rn: &[f64; 4], in_plane: bool, side: Side) -> f64 {
+    if !in_plane {
+        let mut omega = 0.0;
+        for k in 1..3 {
+            let (r1, r2, r3) = (r[0], r[k], r[k + 1]);
+            let (a, b, c) = (rn[0], rn[k], rn[k + 1]);
+            let numerator = r1.dot(&r2.cross(&r3));
+            let denominator = a * b * c + r1.dot(&r2) * c + r1.dot(&r3) * b + r2.dot(&r3) * a;
+            omega += 2.0 * numerator.atan2(denominator);
+        }
+        omega
+    } else if inside_polygon(panel, pp) {
+        match side {
+            Side::Outer => std::f64::consts::TAU,
+            Side::Inner => -std::f64::consts::TAU,
+        }
+    } else {
+        0.0
     }
 }
 
@@ -258,6 +286,40 @@ mod tests {
                 (exact.doublet_u - quad.doublet_u).norm() <= 1e-8 * quad.doublet_u.norm().max(1e-3),
                 "{p:?}"
             );
+        }
+    }
+
+    #[test]
+    fn doublet_potential_is_the_influence_s_bit_for_bit() {
+        // The same operations on the same inputs: equal bits, near (exact) and far (point), above,
+        // below, in the plane inside (both sides) and outside, and for a triangle.
+        let tri = Panel::new([
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.1),
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+        ])
+        .unwrap();
+        for panel in [square(), tri] {
+            let c = panel.centroid;
+            let points = [
+                c + Vec3::new(0.1, -0.2, 0.3),
+                c + Vec3::new(0.7, 0.4, -0.05),
+                c + Vec3::new(-2.0, 1.0, 0.5),
+                c + Vec3::new(30.0, -4.0, 9.0),
+                c + panel.normal * 1e-3,
+                c,
+                c + (panel.vertices[1] - c) * 3.0,
+            ];
+            for (k, &x) in points.iter().enumerate() {
+                for side in [Side::Outer, Side::Inner] {
+                    for far in [DEFAULT_FAR, f64::INFINITY] {
+                        let want = influence(&panel, x, side, far).doublet_phi;
+                        let got = doublet_potential(&panel, x, side, far);
+                        assert_eq!(got.to_bits(), want.to_bits(), "point {k}, {side:?}, far {far}");
+                    }
+                }
+            }
         }
     }
 

@@ -29,7 +29,7 @@ use vortex_fmm::Images;
 
 use crate::bem::BemError;
 use crate::bem::influence::{DEFAULT_FAR, Side, influence};
-use crate::bem::solve::{Kutta, Solution, Wake, assemble, solve_in_field_assembled, transformed};
+use crate::bem::solve::{Kutta, Matrices, Solution, Wake, assemble, reassemble, solve_in_field_assembled, transformed};
 use crate::geometry::hub::Hub;
 use crate::geometry::mesh::{Mesh, Panel, Vec3};
 use crate::geometry::propeller::Blade;
@@ -321,8 +321,10 @@ pub fn open_water_with_hub<S: Section>(
             h.sector_mesh(&root_ring, ow.blades, root_pitch, &angles),
         ]),
     };
-    // Without a hub the body does not change between alignment iterations: its matrices once.
-    let body_matrices = hub.is_none().then(|| assemble(&blade_mesh, &images, DEFAULT_FAR));
+    // The body's matrices of the previous iteration: without a hub the body does not change
+    // between alignment iterations, and with one only the hub's aft block (which follows the
+    // wake's root line) moves, so only its rows and columns are computed again.
+    let mut body_matrices: Option<(Mesh, Matrices)> = None;
     let mut solution;
     let mut wake;
     let mut mesh;
@@ -332,6 +334,10 @@ pub fn open_water_with_hub<S: Section>(
         let t_iteration = Instant::now();
         mesh = body(pitch[0]);
         wake = helical_wake(&mesh, &te, &pitch, &angles, &back, &face)?;
+        let matrices = match &body_matrices {
+            None => assemble(&mesh, &images, DEFAULT_FAR),
+            Some((previous, m)) => reassemble(m, previous, &mesh, &images, DEFAULT_FAR),
+        };
         solution = solve_in_field_assembled(
             &mesh,
             Some(&wake),
@@ -339,8 +345,9 @@ pub fn open_water_with_hub<S: Section>(
             &inflow,
             reference,
             ow.kutta,
-            body_matrices.as_ref(),
+            Some(&matrices),
         )?;
+        body_matrices = Some((mesh.clone(), matrices));
         let (kt, _, _, _) = loads(blade, &mesh, n_blade, &solution, &inflow, ow, n_half, &radii);
         kt_history.push(kt);
         if iteration >= ow.align_iterations {

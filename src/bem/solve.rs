@@ -22,7 +22,7 @@ use rayon::prelude::{IntoParallelIterator, ParallelIterator};
 use vortex_fmm::{Images, Transform};
 
 use crate::bem::BemError;
-use crate::bem::influence::{DEFAULT_FAR, Side, influence};
+use crate::bem::influence::{DEFAULT_FAR, Side, doublet_potential, influence};
 use crate::geometry::mesh::{Mesh, Panel, Vec3};
 
 /// A steady trailing wake: one doublet panel per spanwise strip, with the body panels whose
@@ -152,6 +152,51 @@ pub struct Matrices {
 /// the unknowns of one body (one blade) with the influences of all of them, valid when the flow is
 /// symmetric under the images (the copies carry the same μ and σ).
 pub fn assemble(mesh: &Mesh, images: &Images, far: f64) -> Matrices {
+    assemble_rows(mesh, images, far, |_, _| None)
+}
+
+/// [`assemble`] of `mesh` reusing `prev`, the matrices of `prev_mesh` (with the same `images` and
+/// `far`): only the entries whose row or column panel differs from `prev_mesh`'s (bit for bit)
+/// are computed again, the others copied, so the result equals a fresh assembly bitwise. For a
+/// wake-alignment iteration whose body moves in a few panels (the hub's aft block follows the
+/// wake's root line) or none. A mesh with another panel count is assembled afresh.
+pub fn reassemble(prev: &Matrices, prev_mesh: &Mesh, mesh: &Mesh, images: &Images, far: f64) -> Matrices {
+    let n = mesh.len();
+    if prev_mesh.len() != n || prev.doublet.nrows() != n || prev.doublet.ncols() != n {
+        return assemble(mesh, images, far);
+    }
+    let changed: Vec<bool> = mesh
+        .panels
+        .iter()
+        .zip(&prev_mesh.panels)
+        .map(|(a, b)| !same_bits(a, b))
+        .collect();
+    assemble_rows(mesh, images, far, |i, j| {
+        (!changed[i] && !changed[j]).then(|| (prev.doublet[(i, j)], prev.source[(i, j)]))
+    })
+}
+
+/// Whether two panels are the same bit for bit (== would equate 0.0 and −0.0, which the
+/// influences' angles tell apart).
+fn same_bits(a: &Panel, b: &Panel) -> bool {
+    let vec_bits = |v: &Vec3| v.map(f64::to_bits);
+    a.vertices
+        .iter()
+        .zip(&b.vertices)
+        .all(|(p, q)| vec_bits(p) == vec_bits(q))
+        && vec_bits(&a.centroid) == vec_bits(&b.centroid)
+        && vec_bits(&a.normal) == vec_bits(&b.normal)
+        && a.area.to_bits() == b.area.to_bits()
+        && a.diameter.to_bits() == b.diameter.to_bits()
+}
+
+/// The matrices of [`assemble`], entry (i, j) taken from `known(i, j)` where it gives one.
+fn assemble_rows(
+    mesh: &Mesh,
+    images: &Images,
+    far: f64,
+    known: impl Fn(usize, usize) -> Option<(f64, f64)> + Sync,
+) -> Matrices {
     let n = mesh.len();
     let copies: Vec<Vec<Panel>> = images.transforms()[1..]
         .iter()
@@ -165,6 +210,9 @@ pub fn assemble(mesh: &Mesh, images: &Images, far: f64) -> Matrices {
                 .iter()
                 .enumerate()
                 .map(|(j, panel)| {
+                    if let Some(entry) = known(i, j) {
+                        return entry;
+                    }
                     let side = if i == j { Side::Inner } else { Side::Outer };
                     let f = influence(panel, x, side, far);
                     let (mut d, mut s) = (f.doublet_phi, f.source_phi);
@@ -356,7 +404,7 @@ pub fn solve_in_field_assembled(
                     let x = mesh.panels[i].centroid;
                     let mut row = vec![0.0; strips.len()];
                     for (k, p) in &wake_copies {
-                        row[strip_of[*k]] += influence(p, x, Side::Outer, DEFAULT_FAR).doublet_phi;
+                        row[strip_of[*k]] += doublet_potential(p, x, Side::Outer, DEFAULT_FAR);
                     }
                     row
                 })
@@ -625,6 +673,38 @@ mod tests {
             2.0 * kj / wing.area(),
             te_jump,
         )
+    }
+
+    #[test]
+    fn reassembly_after_moving_some_panels_equals_a_fresh_assembly() {
+        // Entry (i, j) depends on panels i and j alone, so recomputing the rows and columns of the
+        // moved panels and copying the rest gives a fresh assembly's bits. Moved: a few panels of
+        // the mesh (as the hub's aft block moves); unchanged: nothing recomputed but equal all the
+        // same; and a mesh of another size is assembled afresh.
+        let (mesh, _) = blade();
+        let images = Images::rotational(3, Vec3::x(), Vec3::zeros()).unwrap();
+        let before = assemble(&mesh, &images, DEFAULT_FAR);
+        let mut moved = mesh.clone();
+        let shift = Transform::translation(Vec3::new(0.0, 0.0, 1e-3));
+        for k in [0, 7, 40, moved.len() - 1] {
+            moved.panels[k] = transformed(&moved.panels[k], &shift);
+        }
+        let equal = |a: &Matrices, b: &Matrices| {
+            let n = a.doublet.nrows();
+            (0..n).all(|i| {
+                (0..n).all(|j| {
+                    a.doublet[(i, j)].to_bits() == b.doublet[(i, j)].to_bits()
+                        && a.source[(i, j)].to_bits() == b.source[(i, j)].to_bits()
+                })
+            })
+        };
+        let fresh = assemble(&moved, &images, DEFAULT_FAR);
+        assert!(!equal(&fresh, &before), "the moved panels must change the matrices");
+        assert!(equal(&reassemble(&before, &mesh, &moved, &images, DEFAULT_FAR), &fresh));
+        assert!(equal(&reassemble(&before, &mesh, &mesh, &images, DEFAULT_FAR), &before));
+        let small = crate::geometry::wing::Wing::elliptic(6.0, 0.12).mesh(4, 4);
+        let other = reassemble(&before, &mesh, &small, &images, DEFAULT_FAR);
+        assert!(equal(&other, &assemble(&small, &images, DEFAULT_FAR)));
     }
 
     #[test]
