@@ -471,6 +471,15 @@ mod tests {
     use crate::kernel::{Gaussian, Singular};
     use crate::testing::SplitMix64;
 
+    /// n points in the unit ball with random vortex, source and dipole strengths.
+    fn random_set(rng: &mut SplitMix64, n: usize) -> (Vec<Vec3>, Vec<Vec3>, Vec<f64>, Vec<Vec3>) {
+        let x = (0..n).map(|_| rng.in_ball()).collect();
+        let a = (0..n).map(|_| rng.in_ball()).collect();
+        let s = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+        let m = (0..n).map(|_| rng.in_ball()).collect();
+        (x, a, s, m)
+    }
+
     /// The P2P gradient against centred finite differences of the P2P velocity, for vortex, source
     /// and dipole strengths together and for each kernel: O(h²) truncation with h = 1e-5 of the
     /// length scale (≈ 1e-10 relative) plus round-off amplified by 1/h (≈ 1e-11), so 1e-7 relative
@@ -479,10 +488,7 @@ mod tests {
     fn gradient_matches_finite_differences_of_velocity() {
         let mut rng = SplitMix64::new(5);
         let n = 40;
-        let x: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
-        let a: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
-        let s: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
-        let m: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
+        let (x, a, s, m) = random_set(&mut rng, n);
         let sources = Sources::new(&x).with_vortex(&a).with_source(&s).with_dipole(&m);
         let probes: Vec<Vec3> = (0..10).map(|_| rng.in_ball() * 1.5).collect();
         let gaussian = Gaussian::new(0.3).expect("valid sigma");
@@ -500,10 +506,7 @@ mod tests {
     fn velocity_chunks_beyond_the_switch_take_the_singular_factors() {
         let mut rng = SplitMix64::new(9);
         let n = 64;
-        let x: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
-        let a: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
-        let s: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
-        let m: Vec<Vec3> = (0..n).map(|_| rng.in_ball()).collect();
+        let (x, a, s, m) = random_set(&mut rng, n);
         let sources = Sources::new(&x).with_vortex(&a).with_source(&s).with_dipole(&m);
         let sigma = 0.05;
         let gaussian = Gaussian::new(sigma).expect("valid sigma");
