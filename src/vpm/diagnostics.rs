@@ -16,7 +16,7 @@ use vortex_fmm::{Images, Par, Vec3};
 
 use crate::vpm::error::VpmError;
 use crate::vpm::particles::Particles;
-use crate::vpm::viscous::zeta;
+use crate::vpm::viscous::Zeta;
 
 /// The invariants and magnitudes of a particle field at one time.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -136,9 +136,10 @@ impl BlowUpGuard {
 /// `cutoff_sigmas` σ. Zero for a divergence-free field; a few percent is typical of a resolved one.
 pub fn relative_divergence(p: &Particles, cutoff_sigmas: f64, images: &Images, par: Par) -> Result<f64, VpmError> {
     let s = p.sigma;
+    let core = Zeta::new(s);
     let sums: Vec<[f64; 4]> = pair_sum(&p.x, &p.x, images, cutoff_sigmas * s, par, |_, q, t, d, r2| {
         let a = t.pseudovector(p.alpha[q]);
-        let z = zeta(r2, s);
+        let z = core.at(r2);
         Quad([-(a.dot(&d)) / (s * s) * z, a.x * z, a.y * z, a.z * z])
     })?
     .into_iter()
