@@ -18,8 +18,9 @@ use crate::error::FmmError;
 use crate::geom::{Mat3, Vec3};
 use crate::images::{ImageSources, Images};
 use crate::kernel::{Kernel, Output, PairFactors, Singular, switch_r2};
-use crate::params::Par;
+use crate::params::{MAX_DEPTH, Par};
 use crate::sources::{Field, Sources, Targets};
+use crate::tree::{Octree, TreeLimits};
 
 /// Sources processed together by the vectorised pair loop.
 pub const LANES: usize = 8;
@@ -387,7 +388,10 @@ pub(crate) fn validate_inputs<K: Kernel>(
 
 /// Direct sum: the field of every source at every target, in the caller's order.
 ///
-/// Cost O(N·M); parallel over blocks of targets (results identical for every thread count).
+/// Cost O(N·M); parallel over blocks of targets (results identical for every thread count). From
+/// 1024 targets on, each target sums the sources in octree (Morton) order, a permutation of the
+/// caller's fixed by the positions, so that neighbouring sources share a chunk of the pair loop
+/// (up to 1.5× faster); a sum in the caller's order differs by round-off.
 ///
 /// # Example
 /// ```
@@ -408,12 +412,28 @@ pub fn evaluate<K: Kernel>(
     par: Par,
 ) -> Result<Field, FmmError> {
     validate_inputs(kernel, sources, &targets)?;
-    let mut soa = SourceSoa::default();
-    soa.fill(sources, None);
     let points: &[Vec3] = match targets {
         Targets::Sources => sources.positions,
         Targets::Points(p) => p,
     };
+    // The sources in octree (Morton) order: the 8 sources of a chunk are then neighbours and
+    // usually share one pair-factor form (all beyond the switch, or one Gaussian form), which
+    // the pair loop computes once per chunk; in the caller's order most chunks may mix forms.
+    // Only for many targets: the tree costs as much as a few dozen targets' sums (at N = 1e6 the
+    // bench's two trees take 0.33 s, one target's sum 6–7 ms per core), and the sampled checks
+    // of tolerance mode, with a few hundred targets, would pay up to a sixth more.
+    let mut soa = SourceSoa::default();
+    if points.len() >= SORT_MIN_TARGETS {
+        let mut tree = Octree::default();
+        let limits = TreeLimits {
+            leaf_size: ORDER_LEAF,
+            max_depth: MAX_DEPTH,
+        };
+        tree.rebuild(sources.positions, limits);
+        soa.fill(sources, Some(&tree.perm));
+    } else {
+        soa.fill(sources, None);
+    }
     let mut acc = vec![PointField::default(); points.len()];
     // The oracle keeps the kernel's own switch (D_1..D_3 within 3e-11 for the Gaussian).
     let mode = PairMode::new(&soa, output, kernel.singular_beyond());
@@ -441,6 +461,12 @@ pub fn evaluate<K: Kernel>(
     }
     Ok(field)
 }
+
+/// Leaf size of the tree that orders the direct sum's sources (only its point order is used).
+const ORDER_LEAF: usize = 16;
+
+/// The direct sum orders its sources along the octree from this many targets on.
+const SORT_MIN_TARGETS: usize = 1024;
 
 /// Direct sum over `sources` and all their `images`, evaluated at `targets` in the modelled part
 /// (`Targets::Sources` = the untransformed source positions). The oracle of the image tests.
