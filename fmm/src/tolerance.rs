@@ -13,8 +13,10 @@
 //!   points stand in for the leaves of the tree with leaf size L (the trees split at the same bounding
 //!   box centres, so this is exact). One walk serves all 20 candidates at once (it visits each
 //!   pair of cells once for all the candidates that reach it), and translations are binned by
-//!   comparing ρ² with precomputed edges. Per-pair and per-term costs come from a microbenchmark of
-//!   the real P2P and M2L kernels on this machine.
+//!   comparing ρ² with precomputed edges. Beyond 150 000 targets the walk counts a systematic
+//!   sample of them, every k-th cell of a fine cover, and scales it (`dry_walk_weights`; within
+//!   5 % of the full counts in the test, a fifth less first-call time at N = 1e6). Per-pair and
+//!   per-term costs come from a microbenchmark of the real P2P and M2L kernels on this machine.
 //! * **Control.** The cheapest candidate whose predicted error is below ε/`choose_margin` is run; the
 //!   result is accepted when the sampled error is below ε/`accept_margin`, otherwise the model is
 //!   refitted and the next candidate run (at most `max_tries`). Both margins are 2: the accept
@@ -728,9 +730,11 @@ impl Tuner {
         let mut tgt = Octree::default();
         tgt.rebuild(problem.targets, limits);
         let roots = task_roots(&tgt, 96);
+        let weight = dry_walk_weights(&tgt, DRY_WALK_FULL_TARGETS);
         let walk = DryWalk {
             src: &src,
             tgt: &tgt,
+            weight: &weight,
             singular_beyond: kernel.singular_beyond_within(self.singular_tol()),
             theta2: THETAS.map(|t| t * t),
             edges: THETAS.map(bin_edges),
@@ -809,11 +813,46 @@ fn effective_cells(tree: &Octree, leaf: usize) -> usize {
     n
 }
 
+/// Up to this many targets the dry walk counts every target's interactions; beyond, those of a
+/// systematic sample of about this many ([`dry_walk_weights`]). At N = 1e6 the full walk of the
+/// 20 candidates had been a fifth of a first call (4–5 s of 23 s, `perf`, uniform, σ = h, 1e-3).
+const DRY_WALK_FULL_TARGETS: usize = 150_000;
+
+/// Weights of the target cells in the dry walk's counts: 1 everywhere when there are at most
+/// `full` targets. Beyond, the cells of a finer cover (the task roots for k = N / `full` times as
+/// many tasks) are sampled systematically: every k-th in Morton order, so the sample is spread
+/// over the whole cloud. A sampled cell's subtree counts with the weight N / (targets in the
+/// sample), the others' subtrees are not walked (weight 0), and the cells above the cover count
+/// once, as in the evaluation. Fixed by the tree alone (the same for every thread count).
+fn dry_walk_weights(tgt: &Octree, full: usize) -> Vec<f64> {
+    let mut weight = vec![1.0; tgt.cells.len()];
+    let stride = tgt.perm.len() / full.max(1);
+    if stride <= 1 {
+        return weight;
+    }
+    let cover = task_roots(tgt, 96 * stride);
+    let sampled = |i: usize| i % stride == stride / 2;
+    let held: usize = cover
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| sampled(i))
+        .map(|(_, &c)| tgt.cells[c as usize].len())
+        .sum();
+    let scale = tgt.perm.len() as f64 / held.max(1) as f64;
+    for (i, &c) in cover.iter().enumerate() {
+        let w = if sampled(i) { scale } else { 0.0 };
+        weight[c as usize..tgt.cells[c as usize].subtree_end as usize].fill(w);
+    }
+    weight
+}
+
 /// The traversal of `traversal.rs` without arithmetic, on trees whose cells with at most `leaf`
 /// points act as leaves.
 struct DryWalk<'a> {
     src: &'a Octree,
     tgt: &'a Octree,
+    /// Weight of each target cell's counts ([`dry_walk_weights`]; 0: not walked).
+    weight: &'a [f64],
     /// [`Kernel::singular_beyond`]: M2L of cells at least this far apart are harmonic.
     singular_beyond: Option<f64>,
     /// θ² of each of [`THETAS`], as the traversal's MAC forms it.
@@ -893,6 +932,10 @@ impl DryWalk<'_> {
     /// separate walks had been 40 % of a first call at N = 1e6. The counts are those of separate
     /// walks: the same recursion per walk, integer-valued sums.
     fn count(&self, a: u32, b: u32, live: u32, out: &mut [WalkCounts; N_WALKS]) {
+        let weight = self.weight[a as usize];
+        if weight == 0.0 {
+            return;
+        }
         let (ca, cb) = (&self.tgt.cells[a as usize], &self.src.cells[b as usize]);
         let d2: f64 = (0..3).map(|k| (ca.center[k] - cb.center[k]).powi(2)).sum();
         let reach = ca.radius + cb.radius;
@@ -913,9 +956,9 @@ impl DryWalk<'_> {
                 }
                 let bin = edges.partition_point(|&e| e <= rho2);
                 for w in walks_in(bits) {
-                    out[w].m2l[bin] += 1.0;
+                    out[w].m2l[bin] += weight;
                     if harmonic {
-                        out[w].m2l_harmonic[bin] += 1.0;
+                        out[w].m2l_harmonic[bin] += weight;
                     }
                 }
             }
@@ -934,7 +977,7 @@ impl DryWalk<'_> {
             let leaf_b = cb.is_leaf() || cb.len() <= leaf;
             if leaf_a && leaf_b {
                 for w in walks_in(bits) {
-                    out[w].pairs += (ca.len() * cb.len()) as f64;
+                    out[w].pairs += weight * (ca.len() * cb.len()) as f64;
                 }
             } else if leaf_b || (!leaf_a && ca.radius >= cb.radius) {
                 split_a |= bits;
@@ -1368,6 +1411,63 @@ mod tests {
     }
 
     #[test]
+    fn a_sampled_dry_walk_estimates_the_full_counts() {
+        // N = 3e5 with `full` = 5e4: a sample of every 6th of 576 cells, as at N = 1e6 with the
+        // default. Each candidate's pairs, translations and translation work (at p = 10, over
+        // the bins) are compared with the full walk. Measured: ≤ 3.0 %, 3.8 % and 5.0 % (≤ 7 %
+        // at N = 1e6 with the default, on the same distributions). The bound of 10 % is below the
+        // 15 % by which a candidate must be predicted cheaper to replace an accepted setting
+        // (`SWITCH_GAIN`), and the choice among candidates closer than that matters little.
+        for dist in [
+            crate::testing::Distribution::Uniform,
+            crate::testing::Distribution::Helix,
+        ] {
+            let c = crate::testing::cloud(dist, 300_000, 3);
+            let mut tree = Octree::default();
+            let limits = TreeLimits {
+                leaf_size: LEAVES[0],
+                max_depth: crate::params::MAX_DEPTH,
+            };
+            tree.rebuild(&c.positions, limits);
+            let totals = |full: usize| {
+                let weight = dry_walk_weights(&tree, full);
+                let walk = DryWalk {
+                    src: &tree,
+                    tgt: &tree,
+                    weight: &weight,
+                    singular_beyond: Some(6.0 * c.h()),
+                    theta2: THETAS.map(|t| t * t),
+                    edges: THETAS.map(bin_edges),
+                };
+                let per: Vec<_> = task_roots(&tree, 96).iter().map(|&r| walk.counted(r)).collect();
+                (0..N_WALKS)
+                    .map(|w| per.iter().fold(WalkCounts::ZERO, |a, t| a.add(&t[w])))
+                    .collect::<Vec<_>>()
+            };
+            assert!(dry_walk_weights(&tree, 50_000).contains(&0.0), "the walk is sampled");
+            let (exact, sampled) = (totals(usize::MAX), totals(50_000));
+            for w in 0..N_WALKS {
+                let work = |x: &WalkCounts| {
+                    let counts = Counts {
+                        theta: 0.5,
+                        leaf: 64,
+                        m2l: x.m2l,
+                        m2l_harmonic: x.m2l_harmonic,
+                        pairs: x.pairs,
+                        cells: 0.0,
+                    };
+                    counts.m2l_work(10).0
+                };
+                let rel = |a: f64, b: f64| (a - b).abs() / b;
+                let (e, s) = (&exact[w], &sampled[w]);
+                let m2l = |x: &WalkCounts| x.m2l.iter().sum::<f64>();
+                let errors = [rel(s.pairs, e.pairs), rel(m2l(s), m2l(e)), rel(work(s), work(e))];
+                assert!(errors.iter().all(|&x| x <= 0.1), "{dist:?}, walk {w}: {errors:?}");
+            }
+        }
+    }
+
+    #[test]
     fn one_walk_for_all_candidates_counts_what_separate_walks_and_evaluations_count() {
         // N = 3e4: even at leaf 256 the task roots lie above the leaves (with fewer leaves than
         // tasks they would not, and the walk from a root inside a leaf is not the evaluation's).
@@ -1378,9 +1478,11 @@ mod tests {
         };
         let mut tree = Octree::default();
         tree.rebuild(&c.positions, limits);
+        let weight = vec![1.0; tree.cells.len()];
         let walk = DryWalk {
             src: &tree,
             tgt: &tree,
+            weight: &weight,
             singular_beyond: Some(4.0 * c.h()),
             theta2: THETAS.map(|t| t * t),
             edges: THETAS.map(bin_edges),
