@@ -15,7 +15,7 @@
 //!   pair of cells once for all the candidates that reach it), and translations are binned by
 //!   comparing ρ² with precomputed edges. Beyond 150 000 targets the walk counts a systematic
 //!   sample of them, every k-th cell of a fine cover, and scales it (`dry_walk_weights`; within
-//!   5 % of the full counts in the test, a fifth less first-call time at N = 1e6). Per-pair and
+//!   8.2 % of the full counts in the test, 12–17 % less first-call time at N = 1e6, 1e-3). Per-pair and
 //!   per-term costs come from a microbenchmark of the real P2P and M2L kernels on this machine.
 //! * **Control.** The cheapest candidate whose predicted error is below ε/`choose_margin` is run; the
 //!   result is accepted when the sampled error is below ε/`accept_margin`, otherwise the model is
@@ -1414,14 +1414,13 @@ mod tests {
     fn a_sampled_dry_walk_estimates_the_full_counts() {
         // N = 3e5 with `full` = 5e4: a sample of every 6th of 576 cells, as at N = 1e6 with the
         // default. Each candidate's pairs, translations and translation work (at p = 10, over
-        // the bins) are compared with the full walk. Measured: ≤ 3.0 %, 3.8 % and 5.0 % (≤ 7 %
-        // at N = 1e6 with the default, on the same distributions). The bound of 10 % is below the
+        // the bins) are compared with the full walk. Measured: ≤ 3.0 %, 3.8 % and 5.0 % for the
+        // uniform cube and the helix, 4.4 %, 3.9 % and 8.2 % for the Plummer cluster (≤ 7 % at
+        // N = 1e6 with the default, uniform and helix). The bound of 10 % is below the
         // 15 % by which a candidate must be predicted cheaper to replace an accepted setting
         // (`SWITCH_GAIN`), and the choice among candidates closer than that matters little.
-        for dist in [
-            crate::testing::Distribution::Uniform,
-            crate::testing::Distribution::Helix,
-        ] {
+        use crate::testing::Distribution;
+        for dist in [Distribution::Uniform, Distribution::Helix, Distribution::Plummer] {
             let c = crate::testing::cloud(dist, 300_000, 3);
             let mut tree = Octree::default();
             let limits = TreeLimits {
