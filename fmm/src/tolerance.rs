@@ -823,7 +823,8 @@ const DRY_WALK_FULL_TARGETS: usize = 150_000;
 /// many tasks) are sampled systematically: every k-th in Morton order, so the sample is spread
 /// over the whole cloud. A sampled cell's subtree counts with the weight N / (targets in the
 /// sample), the others' subtrees are not walked (weight 0), and the cells above the cover count
-/// once, as in the evaluation. Fixed by the tree alone (the same for every thread count).
+/// once, as in the evaluation. A tree that has fewer cells than that cover needs is walked
+/// whole. Fixed by the tree alone (the same for every thread count).
 fn dry_walk_weights(tgt: &Octree, full: usize) -> Vec<f64> {
     let mut weight = vec![1.0; tgt.cells.len()];
     let stride = tgt.perm.len() / full.max(1);
@@ -831,6 +832,11 @@ fn dry_walk_weights(tgt: &Octree, full: usize) -> Vec<f64> {
         return weight;
     }
     let cover = task_roots(tgt, 96 * stride);
+    if cover.len() < 96 * stride {
+        // A tree that cannot be cut that finely (coincident points, a few dense clumps): a
+        // sample of a few cells would not represent it, so every cell is walked.
+        return weight;
+    }
     let sampled = |i: usize| i % stride == stride / 2;
     let held: usize = cover
         .iter()
@@ -1408,6 +1414,31 @@ mod tests {
             ..params
         };
         assert_eq!(t.settled_size(&other, true, 10_000), 128);
+    }
+
+    #[test]
+    fn a_tree_too_coarse_for_the_sample_is_walked_whole() {
+        // 2e5 coincident points make one leaf; 2e5 points in three coincident clumps, four
+        // cells: neither has the 96 k cells of the cover, so no cell may be left out (the
+        // counts would be zero or rest on one clump).
+        for clumps in [1, 3] {
+            let x: Vec<Vec3> = (0..200_000)
+                .map(|i| Vec3::new((i % clumps) as f64, 0.5, 0.25))
+                .collect();
+            let mut tree = Octree::default();
+            tree.rebuild(
+                &x,
+                TreeLimits {
+                    leaf_size: LEAVES[0],
+                    max_depth: crate::params::MAX_DEPTH,
+                },
+            );
+            let weight = dry_walk_weights(&tree, 50_000);
+            assert!(
+                weight.iter().all(|&w| w.to_bits() == 1.0f64.to_bits()),
+                "{clumps} clumps"
+            );
+        }
     }
 
     #[test]
