@@ -731,14 +731,7 @@ impl Tuner {
         tgt.rebuild(problem.targets, limits);
         let roots = task_roots(&tgt, 96);
         let weight = dry_walk_weights(&tgt, DRY_WALK_FULL_TARGETS);
-        let walk = DryWalk {
-            src: &src,
-            tgt: &tgt,
-            weight: &weight,
-            singular_beyond: kernel.singular_beyond_within(self.singular_tol()),
-            theta2: THETAS.map(|t| t * t),
-            edges: THETAS.map(bin_edges),
-        };
+        let walk = DryWalk::new(&src, &tgt, &weight, kernel.singular_beyond_within(self.singular_tol()));
         let per_task: Vec<[WalkCounts; N_WALKS]> = match self.config.par {
             Par::Seq => roots.iter().map(|&r| walk.counted(r)).collect(),
             Par::Rayon => roots.par_iter().map(|&r| walk.counted(r)).collect(),
@@ -929,7 +922,20 @@ impl WalkCounts {
     }
 }
 
-impl DryWalk<'_> {
+impl<'a> DryWalk<'a> {
+    /// The walk of the candidates' trees `src` and `tgt` (both built with the smallest leaf
+    /// size), with target-cell weights `weight` and the evaluations' singular switch.
+    fn new(src: &'a Octree, tgt: &'a Octree, weight: &'a [f64], singular_beyond: Option<f64>) -> Self {
+        Self {
+            src,
+            tgt,
+            weight,
+            singular_beyond,
+            theta2: THETAS.map(|t| t * t),
+            edges: THETAS.map(bin_edges),
+        }
+    }
+
     /// The walks of every candidate (θ, leaf) at once: `live` holds the bits of the walks that
     /// reach the pair (a, b) (bit i·N_LEAVES + k for THETAS\[i\], LEAVES\[k\]). A pair that the
     /// MAC accepts at θ is accepted at every larger θ, and a cell that is a leaf at one size is
@@ -1461,14 +1467,7 @@ mod tests {
             tree.rebuild(&c.positions, limits);
             let totals = |full: usize| {
                 let weight = dry_walk_weights(&tree, full);
-                let walk = DryWalk {
-                    src: &tree,
-                    tgt: &tree,
-                    weight: &weight,
-                    singular_beyond: Some(6.0 * c.h()),
-                    theta2: THETAS.map(|t| t * t),
-                    edges: THETAS.map(bin_edges),
-                };
+                let walk = DryWalk::new(&tree, &tree, &weight, Some(6.0 * c.h()));
                 let per: Vec<_> = task_roots(&tree, 96).iter().map(|&r| walk.counted(r)).collect();
                 (0..N_WALKS)
                     .map(|w| per.iter().fold(WalkCounts::ZERO, |a, t| a.add(&t[w])))
@@ -1509,14 +1508,7 @@ mod tests {
         let mut tree = Octree::default();
         tree.rebuild(&c.positions, limits);
         let weight = vec![1.0; tree.cells.len()];
-        let walk = DryWalk {
-            src: &tree,
-            tgt: &tree,
-            weight: &weight,
-            singular_beyond: Some(4.0 * c.h()),
-            theta2: THETAS.map(|t| t * t),
-            edges: THETAS.map(bin_edges),
-        };
+        let walk = DryWalk::new(&tree, &tree, &weight, Some(4.0 * c.h()));
         let bits = |w: &WalkCounts| {
             let mut v = vec![w.pairs.to_bits()];
             v.extend(w.m2l.iter().chain(&w.m2l_harmonic).map(|x| x.to_bits()));
