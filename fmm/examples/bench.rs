@@ -18,7 +18,7 @@ use std::time::Instant;
 use clap::Parser;
 use serde_json::json;
 use vortex_fmm::testing::{
-    Distribution, SplitMix64, Strengths, cloud_with, images_around, median, rel_l2_mat, rel_l2_vec,
+    Distribution, SplitMix64, Strengths, cloud_with, images_around, median, rel_l2_mat, rel_l2_vec, spread_core_sizes,
 };
 use vortex_fmm::{Fmm, FmmParams, Gaussian, Kernel, Output, Par, Singular, Sources, Targets, Vec3, direct};
 
@@ -40,6 +40,10 @@ struct Args {
     /// Core size σ in units of the mean spacing h.
     #[arg(long, default_value_t = 1.0)]
     sigma_over_h: f64,
+    /// Per-particle core sizes: σ_p log-uniform between σ/S and σ·S (`testing::spread_core_sizes`;
+    /// Gaussian only; absent: every particle has σ).
+    #[arg(long)]
+    sigma_spread: Option<f64>,
     /// Expansion order p.
     #[arg(long, default_value_t = 6)]
     order: usize,
@@ -106,7 +110,21 @@ fn main() {
 
 fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
     let c = cloud_with(args.dist, args.n, args.seed, args.strengths);
-    let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
+    let cores = match (kernel.core_size(), args.sigma_spread) {
+        (Some(sigma), Some(spread)) if spread.is_finite() && spread > 0.0 => {
+            Some(spread_core_sizes(args.n, sigma, spread, args.seed))
+        }
+        (_, None) => None,
+        (_, Some(spread)) => {
+            return Err(format!(
+                "--sigma-spread {spread}: needs a finite S > 0 and the Gaussian kernel"
+            ));
+        }
+    };
+    let mut sources = Sources::new(&c.positions).with_vortex(&c.alpha);
+    if let Some(cores) = &cores {
+        sources = sources.with_core_sizes(cores);
+    }
     let output = if args.gradient {
         Output::VelocityGradient
     } else {
@@ -188,6 +206,7 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
         "strengths": args.strengths.name(),
         "kernel": args.kernel,
         "sigma_over_h": if args.kernel == "gaussian" { Some(args.sigma_over_h) } else { None },
+        "sigma_spread": args.sigma_spread,
         "h": c.h(),
         "order": stats.params.order,
         "theta": stats.params.theta,

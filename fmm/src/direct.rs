@@ -36,6 +36,8 @@ pub struct SourceSoa {
     pub source: Vec<f64>,
     /// Dipole moment components (empty when absent).
     pub dipole: [Vec<f64>; 3],
+    /// Inverse per-particle core sizes 1/σ_p (empty when every particle has the kernel's core).
+    pub inv_core: Vec<f64>,
 }
 
 impl SourceSoa {
@@ -58,6 +60,10 @@ impl SourceSoa {
         self.source.clear();
         if let Some(s) = sources.source {
             self.source.extend((0..n).map(|i| s[order(i)]));
+        }
+        self.inv_core.clear();
+        if let Some(sigma) = sources.core_size {
+            self.inv_core.extend((0..n).map(|i| 1.0 / sigma[order(i)]));
         }
     }
 
@@ -88,6 +94,7 @@ impl SourceSoa {
             copy(&mut self.dipole[d], &src.dipole[d], false);
         }
         copy(&mut self.source, &src.source, false);
+        copy(&mut self.inv_core, &src.inv_core, true);
     }
 
     /// Number of sources.
@@ -130,17 +137,23 @@ pub(crate) struct PairMode {
     pub source: bool,
     pub dipole: bool,
     pub singular_r2: f64,
+    /// The kernel's core size σ_K when the sources carry their own (`SourceSoa::inv_core`): the
+    /// pair loop then scales each pair by λ_p = σ_K/σ_p ([`Kernel::core_size`]).
+    pub core: Option<f64>,
 }
 
 impl PairMode {
-    /// `switch`: the singular switch distance of the evaluation (`None`: never singular).
-    pub fn new(src: &SourceSoa, output: Output, switch: Option<f64>) -> Self {
+    /// `switch`: the singular switch distance of the evaluation for the kernel's own core size
+    /// (`None`: never singular); `core`: the kernel's core size ([`Kernel::core_size`]), used
+    /// when the sources carry per-particle core sizes.
+    pub fn new(src: &SourceSoa, output: Output, switch: Option<f64>, core: Option<f64>) -> Self {
         Self {
             gradient: output.has_gradient(),
             vortex: !src.alpha[0].is_empty(),
             source: !src.source.is_empty(),
             dipole: !src.dipole[0].is_empty(),
             singular_r2: switch_r2(switch),
+            core: core.filter(|_| !src.inv_core.is_empty()),
         }
     }
 }
@@ -158,15 +171,25 @@ pub(crate) fn p2p<K: Kernel>(
     out: &mut PointField,
 ) {
     macro_rules! go {
-        ($g:literal, $v:literal, $s:literal, $d:literal) => {
-            p2p_mode::<K, $g, $v, $s, $d>(kernel, mode.singular_r2, src, ranges, x, out)
+        ($g:literal, $v:literal, $s:literal, $d:literal, $c:literal) => {
+            p2p_mode::<K, $g, $v, $s, $d, $c>(kernel, mode, src, ranges, x, out)
         };
     }
-    match (mode.gradient, mode.vortex, mode.source, mode.dipole) {
-        (false, true, false, false) => go!(false, true, false, false),
-        (true, true, false, false) => go!(true, true, false, false),
-        (false, _, _, _) => go!(false, true, true, true),
-        (true, _, _, _) => go!(true, true, true, true),
+    match (
+        mode.gradient,
+        mode.vortex,
+        mode.source,
+        mode.dipole,
+        mode.core.is_some(),
+    ) {
+        (false, true, false, false, false) => go!(false, true, false, false, false),
+        (true, true, false, false, false) => go!(true, true, false, false, false),
+        (false, _, _, _, false) => go!(false, true, true, true, false),
+        (true, _, _, _, false) => go!(true, true, true, true, false),
+        (false, true, false, false, true) => go!(false, true, false, false, true),
+        (true, true, false, false, true) => go!(true, true, false, false, true),
+        (false, _, _, _, true) => go!(false, true, true, true, true),
+        (true, _, _, _, true) => go!(true, true, true, true, true),
     }
 }
 
@@ -177,9 +200,9 @@ struct Acc {
 }
 
 #[inline(always)]
-fn p2p_mode<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
+fn p2p_mode<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool, const CORE: bool>(
     kernel: &K,
-    singular_r2: f64,
+    mode: PairMode,
     src: &SourceSoa,
     ranges: &[std::ops::Range<usize>],
     x: [f64; 3],
@@ -189,18 +212,19 @@ fn p2p_mode<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, cons
         u: [[0.0; LANES]; 3],
         g: [[0.0; LANES]; 9],
     };
+    let core = mode.core.unwrap_or(1.0);
     for range in ranges {
         let (start, end) = (range.start, range.end);
         let n_full = (end - start) / LANES * LANES;
         let mut j = start;
         while j < start + n_full {
-            let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, LANES);
-            pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, singular_r2, &chunk, x, &mut acc);
+            let chunk = Chunk::<VORT, SRC, DIP, CORE>::load(src, j, LANES, core);
+            pair_lanes::<K, GRAD, VORT, SRC, DIP, CORE>(kernel, mode.singular_r2, &chunk, x, &mut acc);
             j += LANES;
         }
         if j < end {
-            let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, end - j);
-            pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, singular_r2, &chunk, x, &mut acc);
+            let chunk = Chunk::<VORT, SRC, DIP, CORE>::load(src, j, end - j, core);
+            pair_lanes::<K, GRAD, VORT, SRC, DIP, CORE>(kernel, mode.singular_r2, &chunk, x, &mut acc);
         }
     }
     for c in 0..3 {
@@ -214,22 +238,31 @@ fn p2p_mode<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, cons
 }
 
 /// Up to LANES sources copied into fixed-size arrays; unused lanes have zero strength.
-struct Chunk<const VORT: bool, const SRC: bool, const DIP: bool> {
+struct Chunk<const VORT: bool, const SRC: bool, const DIP: bool, const CORE: bool> {
     y: [[f64; LANES]; 3],
     a: [[f64; LANES]; 3],
     s: [f64; LANES],
     m: [[f64; LANES]; 3],
+    /// λ_p = σ_K/σ_p per lane (CORE only; 1 in unused lanes).
+    lam: [f64; LANES],
 }
 
-impl<const VORT: bool, const SRC: bool, const DIP: bool> Chunk<VORT, SRC, DIP> {
+impl<const VORT: bool, const SRC: bool, const DIP: bool, const CORE: bool> Chunk<VORT, SRC, DIP, CORE> {
+    /// Sources j..j + n; `core` is the kernel's core size σ_K (used with CORE).
     #[inline(always)]
-    fn load(src: &SourceSoa, j: usize, n: usize) -> Self {
+    fn load(src: &SourceSoa, j: usize, n: usize, core: f64) -> Self {
         let mut c = Self {
             y: [[0.0; LANES]; 3],
             a: [[0.0; LANES]; 3],
             s: [0.0; LANES],
             m: [[0.0; LANES]; 3],
+            lam: [1.0; LANES],
         };
+        if CORE {
+            for (l, &inv) in c.lam[..n].iter_mut().zip(&src.inv_core[j..j + n]) {
+                *l = core * inv;
+            }
+        }
         for d in 0..3 {
             // Padding lanes sit on the first source of the chunk: a finite separation, zero strength.
             c.y[d] = [src.pos[d][j]; LANES];
@@ -249,10 +282,10 @@ impl<const VORT: bool, const SRC: bool, const DIP: bool> Chunk<VORT, SRC, DIP> {
 }
 
 #[inline(always)]
-fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
+fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool, const CORE: bool>(
     kernel: &K,
     singular_r2: f64,
-    c: &Chunk<VORT, SRC, DIP>,
+    c: &Chunk<VORT, SRC, DIP, CORE>,
     x: [f64; 3],
     acc: &mut Acc,
 ) {
@@ -268,9 +301,13 @@ fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, co
             r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
         })
     };
+    if CORE {
+        core_pair_lanes::<K, GRAD, VORT, SRC, DIP, CORE>(kernel, singular_r2, c, &chunk_r2(), x, acc);
+        return;
+    }
     if GRAD && kernel.has_chunk_forms() {
         let f = kernel.pair_factor_lanes(&chunk_r2(), singular_r2);
-        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |l, _| PairFactors {
+        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |l, _| PairFactors {
             d1: f.d1[l],
             d2: f.d2[l],
             d3: f.d3[l],
@@ -282,9 +319,61 @@ fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, co
     // the switch underflowed): the kernel's own factors, which then must stay the exact ones.
     let has_switch = kernel.has_chunk_forms() && singular_r2.is_finite() && singular_r2 > 0.0;
     if has_switch && min_lanes(&chunk_r2()) >= singular_r2 {
-        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |_, r2| Singular.pair_factors(r2));
+        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |_, r2| Singular.pair_factors(r2));
     } else {
-        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |_, r2| kernel.pair_factors(r2));
+        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |_, r2| kernel.pair_factors(r2));
+    }
+}
+
+/// [`pair_lanes`] for sources with their own core sizes: the kernel's factors at λ_p r (λ_p =
+/// σ_K/σ_p), scaled by λ_p³, λ_p⁵, λ_p⁷ ([`Kernel::core_size`]). `singular_r2` is the kernel's
+/// own switch, so a pair takes the singular factors beyond the switch scaled to its σ_p; a
+/// chunk wholly beyond takes them at the true r (the singular kernel has no core to scale).
+#[inline(always)]
+fn core_pair_lanes<
+    K: Kernel,
+    const GRAD: bool,
+    const VORT: bool,
+    const SRC: bool,
+    const DIP: bool,
+    const CORE: bool,
+>(
+    kernel: &K,
+    singular_r2: f64,
+    c: &Chunk<VORT, SRC, DIP, CORE>,
+    r2: &[f64; LANES],
+    x: [f64; 3],
+    acc: &mut Acc,
+) {
+    let scaled: [f64; LANES] = std::array::from_fn(|l| r2[l] * (c.lam[l] * c.lam[l]));
+    if singular_r2.is_finite() && singular_r2 > 0.0 && min_lanes(&scaled) >= singular_r2 {
+        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |_, r2| Singular.pair_factors(r2));
+        return;
+    }
+    // λ_p³, λ_p⁵, λ_p⁷ D_n(λ_p r).
+    let rescaled = |f: PairFactors, lam: f64| {
+        let lam2 = lam * lam;
+        let lam3 = lam2 * lam;
+        let lam5 = lam3 * lam2;
+        PairFactors {
+            d1: f.d1 * lam3,
+            d2: f.d2 * lam5,
+            d3: f.d3 * (lam5 * lam2),
+        }
+    };
+    if GRAD && kernel.has_chunk_forms() {
+        let f = kernel.pair_factor_lanes(&scaled, singular_r2);
+        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |l, _| {
+            let f = PairFactors {
+                d1: f.d1[l],
+                d2: f.d2[l],
+                d3: f.d3[l],
+            };
+            rescaled(f, c.lam[l])
+        });
+    } else {
+        // One fused loop, as the uniform velocity path (ARCHITECTURE.md).
+        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |l, _| rescaled(kernel.pair_factors(scaled[l]), c.lam[l]));
     }
 }
 
@@ -306,8 +395,8 @@ fn min_lanes(v: &[f64; LANES]) -> f64 {
 /// Adds the chunk's pair fields to the lane accumulators, with the pair factors of lane l at
 /// squared separation r2 from `factors(l, r2)`.
 #[inline(always)]
-fn accumulate<const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
-    c: &Chunk<VORT, SRC, DIP>,
+fn accumulate<const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool, const CORE: bool>(
+    c: &Chunk<VORT, SRC, DIP, CORE>,
     x: [f64; 3],
     acc: &mut Acc,
     factors: impl Fn(usize, f64) -> PairFactors,
@@ -383,6 +472,21 @@ pub(crate) fn validate_inputs<K: Kernel>(
 ) -> Result<(), FmmError> {
     kernel.validate()?;
     sources.validate()?;
+    if let Some(sigma) = sources.core_size {
+        let reference = match (kernel.core_size(), kernel.singular_beyond()) {
+            (Some(core), Some(_)) => core,
+            _ => return Err(FmmError::CoreSizesUnsupported { kernel: kernel.name() }),
+        };
+        // λ = σ_K/σ_p and its powers up to 7 (the pair loop's scales) stay finite and normal.
+        let within = |v: f64| (1e-40..=1e40).contains(&(reference / v));
+        if let Some(index) = sigma.iter().position(|&v| !within(v)) {
+            return Err(FmmError::CoreSizeOutOfRange {
+                index,
+                value: sigma[index],
+                reference,
+            });
+        }
+    }
     targets.validate()
 }
 
@@ -436,7 +540,7 @@ pub fn evaluate<K: Kernel>(
     }
     let mut acc = vec![PointField::default(); points.len()];
     // The oracle keeps the kernel's own switch (D_1..D_3 within 3e-11 for the Gaussian).
-    let mode = PairMode::new(&soa, output, kernel.singular_beyond());
+    let mode = PairMode::new(&soa, output, kernel.singular_beyond(), kernel.core_size());
     let one = |(i, out): (usize, &mut PointField)| {
         let x = points[i];
         p2p(

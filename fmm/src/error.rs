@@ -134,6 +134,28 @@ pub enum FmmError {
         /// The name given.
         name: String,
     },
+    /// Per-particle core sizes were given with a kernel that cannot take them.
+    #[error(
+        "per-particle core sizes need a mollified kernel with a core-size family and a singular far \
+         field (the Gaussian); the {kernel} kernel has none: drop Sources::core_size or use Gaussian"
+    )]
+    CoreSizesUnsupported {
+        /// The kernel's name.
+        kernel: &'static str,
+    },
+    /// A per-particle core size too far from the kernel's own for the pair factors' rescaling.
+    #[error(
+        "core size {value} (index {index}) is more than 1e40 times larger or smaller than the \
+         kernel's core size {reference}: build the kernel with a core size near the particles'"
+    )]
+    CoreSizeOutOfRange {
+        /// Index of the particle.
+        index: usize,
+        /// The offending value.
+        value: f64,
+        /// The kernel's own core size.
+        reference: f64,
+    },
     /// A requested feature is not available in this version.
     #[error("unsupported: {0}")]
     Unsupported(&'static str),

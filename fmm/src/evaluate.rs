@@ -16,7 +16,7 @@ use crate::params::{FmmParams, Par};
 use crate::passes::{Downward, fold_all_harmonic, upward_subtree, upward_top_cell};
 use crate::sources::{Field, Sources, Targets};
 use crate::tolerance::{Accuracy, ErrorEstimate, Problem, TuneConfig, Tuner};
-use crate::traversal::{Counts, HarmonicLocals, RISK_CORES, Scene, TaskOutput, risky_targets};
+use crate::traversal::{Counts, HarmonicLocals, RISK_CORES, Scene, TaskOutput, cell_switches, risky_targets};
 use crate::tree::{Octree, TreeLimits, task_roots};
 use crate::workspace::Workspace;
 
@@ -350,6 +350,7 @@ impl<K: Kernel> Run<'_, K> {
             leaf_size: self.params.leaf_size,
             max_depth: self.params.max_depth,
         };
+        let (far, core) = (self.singular_beyond(), self.kernel.core_size());
         let ws = &mut *self.ws;
         match self.forest {
             None => ws.source_tree.rebuild(sources.positions, limits),
@@ -365,6 +366,10 @@ impl<K: Kernel> Run<'_, K> {
             }
         }
         ws.soa.fill(sources, Some(&ws.source_tree.perm));
+        ws.cell_switch.clear();
+        if let (Some(core), Some(far), false) = (core, far, ws.soa.inv_core.is_empty()) {
+            cell_switches(&ws.source_tree, &ws.soa.inv_core, far, core, &mut ws.cell_switch);
+        }
         if let Targets::Points(points) = targets
             && !self.forest.is_some_and(|f| f.targets_are_sources)
         {
@@ -428,13 +433,14 @@ impl<K: Kernel> Run<'_, K> {
             multipoles: &ws.multipoles,
             harmonic_multipoles: harmonic.then_some(&ws.harmonic_multipoles[..]),
             singular_beyond: switch,
+            cell_switch: (!ws.cell_switch.is_empty()).then_some(&ws.cell_switch[..]),
             theta: self.params.theta,
             risk_reach: match self.kernel.singular_beyond() {
                 // The kernel's own switch is SINGULAR_BEYOND_SIGMAS core sizes for the Gaussian.
                 Some(far) if self.track_risk => RISK_CORES * far / SINGULAR_BEYOND_SIGMAS,
                 _ => f64::INFINITY,
             },
-            mode: PairMode::new(&ws.soa, output, switch),
+            mode: PairMode::new(&ws.soa, output, switch, self.kernel.core_size()),
             length: ws.length,
         };
         let tasks = task_roots(target_tree, MIN_TASKS);

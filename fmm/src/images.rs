@@ -238,15 +238,21 @@ impl Images {
             |t, m| t.vector(m),
             &self.transforms,
         );
-        match sources.source {
+        self.repeat(&mut out.source, sources.source);
+        self.repeat(&mut out.core_size, sources.core_size);
+    }
+
+    /// A per-particle scalar that the transforms leave unchanged, once per copy.
+    fn repeat(&self, out: &mut Option<Vec<f64>>, input: Option<&[f64]>) {
+        match input {
             Some(s) => {
-                let v = out.source.get_or_insert_with(Vec::new);
+                let v = out.get_or_insert_with(Vec::new);
                 v.clear();
                 for _ in &self.transforms {
                     v.extend_from_slice(s);
                 }
             }
-            None => out.source = None,
+            None => *out = None,
         }
     }
 }
@@ -297,6 +303,8 @@ pub struct ImageSources {
     pub source: Option<Vec<f64>>,
     /// Dipole moments (rotated as vectors).
     pub dipole: Option<Vec<Vec3>>,
+    /// Per-particle core sizes (unchanged by the transforms).
+    pub core_size: Option<Vec<f64>>,
 }
 
 impl ImageSources {
@@ -307,6 +315,7 @@ impl ImageSources {
             vortex: self.vortex.as_deref(),
             source: self.source.as_deref(),
             dipole: self.dipole.as_deref(),
+            core_size: self.core_size.as_deref(),
         }
     }
 }

@@ -25,6 +25,11 @@ pub struct Sources<'a> {
     pub source: Option<&'a [f64]>,
     /// Dipole moments.
     pub dipole: Option<&'a [Vec3]>,
+    /// Per-particle core sizes σ_p (`None`: every particle has the kernel's own core size). The
+    /// field of particle p is that of the kernel's family member with core σ_p, e.g.
+    /// erf(r/√2σ_p)/(4πr) for the Gaussian: the discretised vorticity Σ_p α_p ζ_{σ_p}(x − x_p).
+    /// Needs a kernel with [`Kernel::core_size`](crate::Kernel::core_size) and a singular far field.
+    pub core_size: Option<&'a [f64]>,
 }
 
 impl<'a> Sources<'a> {
@@ -35,6 +40,7 @@ impl<'a> Sources<'a> {
             vortex: None,
             source: None,
             dipole: None,
+            core_size: None,
         }
     }
 
@@ -53,6 +59,12 @@ impl<'a> Sources<'a> {
     /// Adds dipole moments.
     pub fn with_dipole(mut self, m: &'a [Vec3]) -> Self {
         self.dipole = Some(m);
+        self
+    }
+
+    /// Adds per-particle core sizes σ_p (see [`Sources::core_size`]).
+    pub fn with_core_sizes(mut self, sigma: &'a [f64]) -> Self {
+        self.core_size = Some(sigma);
         self
     }
 
@@ -86,6 +98,15 @@ impl<'a> Sources<'a> {
         if let Some(m) = self.dipole {
             check_len(m.len(), n, Quantity::DipoleMoment)?;
             check_vectors(m, Quantity::DipoleMoment)?;
+        }
+        if let Some(sigma) = self.core_size {
+            check_len(sigma.len(), n, Quantity::CoreSize)?;
+            if let Some(index) = sigma.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(FmmError::InvalidCoreSize {
+                    index,
+                    value: sigma[index],
+                });
+            }
         }
         Ok(())
     }

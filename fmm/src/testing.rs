@@ -168,6 +168,13 @@ impl Cloud {
     }
 }
 
+/// `n` per-particle core sizes σ_p = σ·spread^u with u uniform in [−1, 1] (log-uniform between
+/// σ/spread and σ·spread), from `seed`: a cloud of mixed cores for [`Sources::core_size`](crate::Sources::core_size).
+pub fn spread_core_sizes(n: usize, sigma: f64, spread: f64, seed: u64) -> Vec<f64> {
+    let mut rng = SplitMix64::new(seed ^ 0xC0DE);
+    (0..n).map(|_| sigma * spread.powf(rng.range(-1.0, 1.0))).collect()
+}
+
 const HELIX_RADIUS: f64 = 0.5;
 const HELIX_PITCH: f64 = 0.5;
 const HELIX_TURNS: f64 = 4.0;

@@ -76,7 +76,7 @@ use crate::kernel::{Kernel, Output};
 use crate::params::{FmmParams, MAX_ORDER, Par};
 use crate::sources::{Field, Sources};
 use crate::testing::SplitMix64;
-use crate::traversal::{THETA_CAP, order_for_log_ratio};
+use crate::traversal::{THETA_CAP, cell_switches, order_for_log_ratio};
 use crate::tree::{Octree, TreeLimits, task_roots};
 
 /// How accurate an evaluation must be.
@@ -731,7 +731,14 @@ impl Tuner {
         tgt.rebuild(problem.targets, limits);
         let roots = task_roots(&tgt, 96);
         let weight = dry_walk_weights(&tgt, DRY_WALK_FULL_TARGETS);
-        let walk = DryWalk::new(&src, &tgt, &weight, kernel.singular_beyond_within(self.singular_tol()));
+        let switch = kernel.singular_beyond_within(self.singular_tol());
+        let mut cell_switch = Vec::new();
+        if let (Some(sigma), Some(core), Some(far)) = (problem.sources.core_size, kernel.core_size(), switch) {
+            let inv_core: Vec<f64> = src.perm.iter().map(|&i| 1.0 / sigma[i as usize]).collect();
+            cell_switches(&src, &inv_core, far, core, &mut cell_switch);
+        }
+        let walk = DryWalk::new(&src, &tgt, &weight, switch)
+            .with_cell_switch((!cell_switch.is_empty()).then_some(&cell_switch[..]));
         let per_task: Vec<[WalkCounts; N_WALKS]> = match self.config.par {
             Par::Seq => roots.iter().map(|&r| walk.counted(r)).collect(),
             Par::Rayon => roots.par_iter().map(|&r| walk.counted(r)).collect(),
@@ -854,6 +861,9 @@ struct DryWalk<'a> {
     weight: &'a [f64],
     /// [`Kernel::singular_beyond`]: M2L of cells at least this far apart are harmonic.
     singular_beyond: Option<f64>,
+    /// Per-particle core sizes: each source cell's singular switch (`traversal::cell_switches`);
+    /// closer pairs are not translated, as in the evaluation.
+    cell_switch: Option<&'a [f64]>,
     /// θ² of each of [`THETAS`], as the traversal's MAC forms it.
     theta2: [f64; N_THETAS],
     /// [`bin_edges`] of each of [`THETAS`].
@@ -931,9 +941,15 @@ impl<'a> DryWalk<'a> {
             tgt,
             weight,
             singular_beyond,
+            cell_switch: None,
             theta2: THETAS.map(|t| t * t),
             edges: THETAS.map(bin_edges),
         }
+    }
+
+    /// The walk for sources with per-particle core sizes, with the source cells' switches.
+    fn with_cell_switch(self, cell_switch: Option<&'a [f64]>) -> Self {
+        Self { cell_switch, ..self }
     }
 
     /// The walks of every candidate (θ, leaf) at once: `live` holds the bits of the walks that
@@ -957,10 +973,14 @@ impl<'a> DryWalk<'a> {
                 accepted |= THETA_BITS << (i * N_LEAVES);
             }
         }
+        if self.cell_switch.is_some_and(|far| d2.sqrt() - reach < far[b as usize]) {
+            accepted = 0;
+        }
         let m2l = live & accepted;
         if m2l != 0 {
             let rho2 = reach * reach / d2;
-            let harmonic = self.singular_beyond.is_some_and(|far| d2.sqrt() - reach >= far);
+            let harmonic =
+                self.cell_switch.is_some() || self.singular_beyond.is_some_and(|far| d2.sqrt() - reach >= far);
             for (i, edges) in self.edges.iter().enumerate() {
                 let bits = m2l & (THETA_BITS << (i * N_LEAVES));
                 if bits == 0 {
@@ -1026,9 +1046,10 @@ fn measure_unit_costs<K: Kernel>(kernel: &K, sources: &Sources<'_>, output: Outp
         vortex: sources.vortex.map(|a| &a[..ns.min(a.len())]),
         source: sources.source.map(|s| &s[..ns.min(s.len())]),
         dipole: sources.dipole.map(|m| &m[..ns.min(m.len())]),
+        core_size: sources.core_size.map(|c| &c[..ns.min(c.len())]),
     };
     soa.fill(&head, None);
-    let mode = PairMode::new(&soa, output, kernel.singular_beyond());
+    let mode = PairMode::new(&soa, output, kernel.singular_beyond(), kernel.core_size());
     let n_t = 32;
     let all = 0..soa.len();
     let range = std::slice::from_ref(&all);
@@ -1557,6 +1578,54 @@ mod tests {
                     stats.n_m2l,
                     "θ {theta}, leaf {leaf}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn the_walk_counts_what_evaluations_count_with_per_particle_cores() {
+        // Cores spread by 3 either way: pairs closer than their source cell's switch (8 times
+        // its largest core) are not translated, in the walk as in the traversal, so the counts
+        // of every leaf size at two θ equal the evaluations' exactly (integer-valued sums).
+        let c = crate::testing::cloud(crate::testing::Distribution::Helix, 30_000, 6);
+        let cores = crate::testing::spread_core_sizes(c.positions.len(), c.h(), 3.0, 6);
+        let kernel = crate::Gaussian::new(c.h()).expect("valid sigma");
+        let limits = TreeLimits {
+            leaf_size: LEAVES[0],
+            max_depth: crate::params::MAX_DEPTH,
+        };
+        let mut tree = Octree::default();
+        tree.rebuild(&c.positions, limits);
+        let far = kernel.singular_beyond().expect("the Gaussian has a switch");
+        let inv_core: Vec<f64> = tree.perm.iter().map(|&i| 1.0 / cores[i as usize]).collect();
+        let mut switches = Vec::new();
+        cell_switches(&tree, &inv_core, far, c.h(), &mut switches);
+        let weight = vec![1.0; tree.cells.len()];
+        let walk = DryWalk::new(&tree, &tree, &weight, Some(far)).with_cell_switch(Some(&switches));
+        let per_task: Vec<_> = task_roots(&tree, 96).iter().map(|&r| walk.counted(r)).collect();
+        let sources = crate::Sources::new(&c.positions)
+            .with_vortex(&c.alpha)
+            .with_core_sizes(&cores);
+        for i in [0, 3] {
+            for (k, &leaf) in LEAVES.iter().enumerate() {
+                let total = per_task
+                    .iter()
+                    .fold(WalkCounts::ZERO, |a, t| a.add(&t[i * N_LEAVES + k]));
+                let params = FmmParams {
+                    order: 4,
+                    theta: THETAS[i],
+                    leaf_size: leaf,
+                    ..FmmParams::default()
+                };
+                let mut fmm = crate::Fmm::new(kernel, params).expect("valid");
+                let (_, stats) = fmm
+                    .evaluate(&sources, crate::Targets::Sources, crate::Output::Velocity)
+                    .expect("valid");
+                let m2l = total.m2l.iter().sum::<f64>();
+                assert!(m2l > 0.0, "θ {}, leaf {leaf}", THETAS[i]);
+                assert_eq!(total.pairs as u64, stats.n_p2p_pairs, "θ {}, leaf {leaf}", THETAS[i]);
+                assert_eq!(m2l as u64, stats.n_m2l, "θ {}, leaf {leaf}", THETAS[i]);
+                assert_eq!(total.m2l_harmonic.iter().sum::<f64>().to_bits(), m2l.to_bits());
             }
         }
     }

@@ -51,6 +51,10 @@ pub(crate) struct Scene<'a, K: Kernel> {
     /// The evaluation's singular switch: cell pairs whose closest particles are this far apart
     /// take the singular tensor (`FmmParams::singular_tol`; `None`: never).
     pub singular_beyond: Option<f64>,
+    /// Per-particle core sizes: each source cell's singular switch, scaled to its largest σ_p.
+    /// Cells of mixed core sizes have no common tensor but the singular one, so a pair closer
+    /// than its source cell's switch is not translated (it is split, or done by P2P).
+    pub cell_switch: Option<&'a [f64]>,
     pub theta: f64,
     /// Cell pairs translated with the kernel's own tensor whose radii sum beyond this length mark
     /// their target cell as risky ([`RISK_CORES`] core sizes; ∞ without a singular far field).
@@ -139,7 +143,8 @@ impl<K: Kernel> Scene<'_, K> {
         ];
         let dist2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
         let reach = ca.radius + cb.radius;
-        if reach * reach < self.theta * self.theta * dist2 {
+        let translatable = |far: &[f64]| dist2.sqrt() - reach >= far[b as usize];
+        if reach * reach < self.theta * self.theta * dist2 && self.cell_switch.is_none_or(translatable) {
             self.m2l_cell(a, b, d, dist2.sqrt(), reach, out);
         } else if ca.is_leaf() && cb.is_leaf() {
             out.near.push((a, b));
@@ -159,7 +164,7 @@ impl<K: Kernel> Scene<'_, K> {
         let la = (a - out.root) as usize;
         let lb = b as usize;
         let (closest, rho) = (dist - reach, reach / dist);
-        let singular = self.singular_beyond.is_some_and(|far| closest >= far);
+        let singular = self.cell_switch.is_some() || self.singular_beyond.is_some_and(|far| closest >= far);
         if !singular && reach > self.risk_reach {
             out.risky[la] = true;
         }
@@ -240,6 +245,18 @@ impl<K: Kernel> Scene<'_, K> {
             out.counts.p2p_pairs += (ca.len() * n_sources) as u64;
         }
         out.near = near;
+    }
+}
+
+/// Per-particle core sizes: the singular switch of each cell of `tree` ([`Scene::cell_switch`]),
+/// i.e. `far`, the kernel's switch at its own core size `core`, scaled to the cell's largest σ_p,
+/// from `inv_core` = 1/σ_p in the tree's sorted order.
+pub(crate) fn cell_switches(tree: &Octree, inv_core: &[f64], far: f64, core: f64, out: &mut Vec<f64>) {
+    // max σ_p = 1/min(1/σ_p).
+    let neg_inv: Vec<f64> = inv_core.iter().map(|v| -v).collect();
+    tree.cell_max_into(&neg_inv, out);
+    for v in out.iter_mut() {
+        *v = far / (-*v * core);
     }
 }
 

@@ -152,6 +152,24 @@ impl Octree {
         self.cells.iter().filter(|c| c.is_leaf()).count()
     }
 
+    /// The largest of `sorted` (one value per point, in sorted order) in each cell, into `out`
+    /// (one per cell; −∞ for an empty one): leaves from their points, the others from their
+    /// children, whose points are theirs. O(N + cells).
+    pub fn cell_max_into(&self, sorted: &[f64], out: &mut Vec<f64>) {
+        out.clear();
+        out.resize(self.cells.len(), f64::NEG_INFINITY);
+        for (id, cell) in self.cells.iter().enumerate().rev() {
+            out[id] = if cell.is_leaf() {
+                sorted[cell.points()].iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            } else {
+                cell.child_ids()
+                    .iter()
+                    .map(|&c| out[c as usize])
+                    .fold(f64::NEG_INFINITY, f64::max)
+            };
+        }
+    }
+
     /// Builds the cell over `perm[begin..end]` and its subtree; returns its id.
     fn build_cell(&mut self, points: &[Vec3], begin: usize, end: usize, level: usize, limits: TreeLimits) -> u32 {
         let (center, radius, extent) = bounding_sphere(points, &self.perm[begin..end]);
@@ -316,6 +334,29 @@ mod tests {
         );
         check_invariants(&t, &pts, 16);
         assert!(t.depth() <= 21);
+    }
+
+    #[test]
+    fn cell_max_is_the_largest_value_over_each_cell_s_points() {
+        // Bottom-up from the leaves must equal the maximum over each cell's own point range
+        // (exact: a maximum of the same values), here with coincident points as well.
+        let mut pts = lcg_points(3000, 4);
+        pts.extend(vec![Vec3::new(0.25, 0.25, 0.25); 100]);
+        let mut t = Octree::default();
+        t.rebuild(
+            &pts,
+            TreeLimits {
+                leaf_size: 16,
+                max_depth: 21,
+            },
+        );
+        let values: Vec<f64> = (0..pts.len()).map(|i| ((i * 7919) % 1009) as f64).collect();
+        let mut out = Vec::new();
+        t.cell_max_into(&values, &mut out);
+        for (cell, &m) in t.cells.iter().zip(&out) {
+            let want = values[cell.points()].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            assert_eq!(m.to_bits(), want.to_bits());
+        }
     }
 
     #[test]

@@ -27,6 +27,9 @@ pub struct Workspace {
     /// Multipoles folded onto the harmonic coefficients, (p + 1)² per source cell (kernels with a
     /// singular far field only).
     pub(crate) harmonic_multipoles: Vec<Coef>,
+    /// Per-particle core sizes: the singular switch distance of each source cell, scaled to its
+    /// largest σ_p (empty when the particles share the kernel's core size).
+    pub(crate) cell_switch: Vec<f64>,
     /// Targets (caller's order, ascending) under a risky translation of the last evaluation
     /// (`traversal::RISK_CORES`); tolerance mode samples them separately.
     pub(crate) risky_targets: Vec<u32>,

@@ -100,6 +100,13 @@ fn fmm_is_bitwise_identical_for_every_thread_count() {
     let kernel = Gaussian::new(sc.h).expect("valid sigma");
     assert_fmm_deterministic("gaussian, self", &kernel, &sc.sources(), Targets::Sources);
     assert_fmm_deterministic("gaussian, probes", &kernel, &sc.sources(), Targets::Points(&sc.probes));
+    let cores = vortex_fmm::testing::spread_core_sizes(sc.x.len(), sc.h, 3.0, 1);
+    assert_fmm_deterministic(
+        "gaussian, per-particle cores",
+        &kernel,
+        &sc.sources().with_core_sizes(&cores),
+        Targets::Sources,
+    );
     assert_fmm_deterministic(
         "singular, self",
         &Singular,

@@ -257,6 +257,11 @@ impl Kernel for Gaussian {
         Some(SINGULAR_BEYOND_SIGMAS * self.sigma)
     }
 
+    /// σ: G_σ(r) = erf(r/√2σ)/(4πr) = G_1(r/σ)/σ.
+    fn core_size(&self) -> Option<f64> {
+        Some(self.sigma)
+    }
+
     /// The smallest ρσ with b(ρ) ≤ rel, by bisection, capped at 8σ, where b(ρ) =
     /// erfc(ρ/√2) + √(2/π) e^{−ρ²/2}(ρ + ρ³/3 + ρ⁵/15) bounds the relative differences of D_1,
     /// D_2, D_3 from the singular factors (decreasing in ρ): 5.47σ for rel = 1e-4, 6.76σ for
@@ -549,6 +554,28 @@ mod tests {
                 let f = g.pair_factors(r2[l]);
                 for (got, want) in [(lanes.d1[l], f.d1), (lanes.d2[l], f.d2), (lanes.d3[l], f.d3)] {
                     assert!(rel(got, want) <= tol, "{name} lane {l}: {got:e} vs {want:e}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn core_size_family_obeys_the_scaling_law() {
+        // D_n(r; σ_p) = λ^(2n+1) D_n(λ r; σ), λ = σ/σ_p: what the pair loop uses for
+        // per-particle core sizes. Both sides are within 1e-14 relative of the exact factors
+        // (`pair_factors` accuracy), and the scaling adds three roundings: 5e-14.
+        let g = Gaussian::new(0.7).expect("valid sigma");
+        assert_eq!(g.core_size().map(f64::to_bits), Some(0.7f64.to_bits()));
+        for sigma_p in [1e-3, 0.2, 0.7, 3.0, 1e4] {
+            let own = Gaussian::new(sigma_p).expect("valid sigma");
+            let lam: f64 = 0.7 / sigma_p;
+            for rho in [0.0, 1e-6, 0.1, 1.0, 2.9, 3.0, 5.0, 7.9, 8.1, 30.0, 1e3] {
+                let r2 = (rho * sigma_p) * (rho * sigma_p);
+                let want = own.pair_factors(r2);
+                let f = g.pair_factors(lam * lam * r2);
+                let got = [f.d1 * lam.powi(3), f.d2 * lam.powi(5), f.d3 * lam.powi(7)];
+                for (i, (&x, &y)) in got.iter().zip(&as_array(want)).enumerate() {
+                    assert!(rel(x, y) <= 5e-14, "σ_p {sigma_p}, ρ {rho}, D_{}: {x} vs {y}", i + 1);
                 }
             }
         }

@@ -141,6 +141,18 @@ pub trait Kernel: Send + Sync {
         self.singular_beyond()
     }
 
+    /// The core size σ_K of a mollified kernel that belongs to a family G_σ(r) = G_1(r/σ)/σ, or
+    /// `None` (the default). Such a family's radial derivatives obey
+    ///   D_n(r; σ) = λ^(2n+1) D_n(λ r; σ_K),   λ = σ_K/σ,
+    /// so one kernel serves particles of any core size σ_p ([`Sources::core_size`](crate::Sources::core_size)):
+    /// the pair loop evaluates this kernel at λ_p r and scales D_1, D_2, D_3 by λ_p³, λ_p⁵, λ_p⁷.
+    /// Return `Some` only for such a family; per-particle core sizes also need
+    /// [`singular_beyond`](Kernel::singular_beyond), since cells of mixed core sizes are translated
+    /// with the singular tensor only (beyond the switch scaled to the cell's largest σ_p).
+    fn core_size(&self) -> Option<f64> {
+        None
+    }
+
     /// Writes the scaled sequence d_n(r) = r^(2n+1) D_n(r) into `out[n]` (r > 0).
     ///
     /// The expansions use d_n, which stays O(1)·(2n−1)!! for any length scale, so high orders neither
@@ -183,6 +195,9 @@ impl<K: Kernel + ?Sized> Kernel for &K {
     }
     fn singular_beyond_within(&self, rel: f64) -> Option<f64> {
         (**self).singular_beyond_within(rel)
+    }
+    fn core_size(&self) -> Option<f64> {
+        (**self).core_size()
     }
 }
 
