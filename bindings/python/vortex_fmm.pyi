@@ -107,10 +107,12 @@ class Fmm:
         targets: Optional[ArrayLike] = None,
         gradient: bool = False,
         images: Optional[Images] = None,
+        core_sizes: Optional[ArrayLike] = None,
     ) -> Tuple[Velocity, Optional[Gradient]]:
         """Velocity (M, 3) and, with gradient=True, ∇u (M, 3, 3) (else None) of particles at
         `positions` with vortex strengths `alpha` (N, 3), source strengths `source` (N,) and dipole
-        moments `dipole` (N, 3), at `targets` (M, 3) or, if None, at the particles. The GIL is
+        moments `dipole` (N, 3), at `targets` (M, 3) or, if None, at the particles. `core_sizes`
+        (N,) gives each particle its own core size σ_p (Gaussian kernel only). The GIL is
         released during the call; do not modify the input arrays from another thread meanwhile."""
 
     @property
@@ -142,5 +144,6 @@ def direct(
     kernel: str = "gaussian",
     sigma: Optional[float] = None,
     threads: Optional[int] = None,
+    core_sizes: Optional[ArrayLike] = None,
 ) -> Tuple[Velocity, Optional[Gradient]]:
     """The direct O(N·M) sum with the arguments and results of Fmm.evaluate: the oracle."""

@@ -72,7 +72,9 @@ fn to_py(e: vortex_fmm::FmmError) -> PyErr {
     let msg = e.to_string();
     match e {
         E::NonFinite { .. } => NonFiniteError::new_err(msg),
-        E::InvalidCoreSize { .. } => InvalidCoreSizeError::new_err(msg),
+        E::InvalidCoreSize { .. } | E::CoreSizeOutOfRange { .. } | E::CoreSizesUnsupported { .. } => {
+            InvalidCoreSizeError::new_err(msg)
+        }
         E::LengthMismatch { .. } => LengthMismatchError::new_err(msg),
         E::InvalidParams(_) | E::InvalidCutoff { .. } => InvalidParamsError::new_err(msg),
         E::InvalidImages(_) => InvalidImagesError::new_err(msg),
@@ -150,17 +152,21 @@ struct Inputs<'py> {
     alpha: Option<Vectors<'py>>,
     source: Option<Scalars<'py>>,
     dipole: Option<Vectors<'py>>,
+    core_sizes: Option<Scalars<'py>>,
     targets: Option<Vectors<'py>>,
     images: vortex_fmm::Images,
     output: Output,
 }
 
 impl<'py> Inputs<'py> {
+    /// One argument per keyword of the Python signatures it serves.
+    #[allow(clippy::too_many_arguments)]
     fn extract(
         positions: &Bound<'py, PyAny>,
         alpha: Option<&Bound<'py, PyAny>>,
         source: Option<&Bound<'py, PyAny>>,
         dipole: Option<&Bound<'py, PyAny>>,
+        core_sizes: Option<&Bound<'py, PyAny>>,
         targets: Option<&Bound<'py, PyAny>>,
         images: Option<&Images>,
         gradient: bool,
@@ -170,6 +176,7 @@ impl<'py> Inputs<'py> {
             alpha: Vectors::optional("alpha", alpha)?,
             source: Scalars::optional("source", source)?,
             dipole: Vectors::optional("dipole", dipole)?,
+            core_sizes: Scalars::optional("core_sizes", core_sizes)?,
             targets: Vectors::optional("targets", targets)?,
             images: images.map(|i| i.inner.clone()).unwrap_or_default(),
             output: if gradient {
@@ -186,6 +193,7 @@ impl<'py> Inputs<'py> {
         s.vortex = self.alpha.as_ref().map(Vectors::as_vec3);
         s.source = self.source.as_ref().map(Scalars::as_slice);
         s.dipole = self.dipole.as_ref().map(Vectors::as_vec3);
+        s.core_size = self.core_sizes.as_ref().map(Scalars::as_slice);
         let t = match &self.targets {
             Some(t) => Targets::Points(t.as_vec3()),
             None => Targets::Sources,
@@ -427,8 +435,10 @@ impl Fmm {
     /// `g[n, i, j] = ∂u_i/∂x_j` (else None), of the particles at `positions` (N, 3) with vortex
     /// strengths `alpha` (N, 3), source strengths `source` (N,) and dipoles `dipole` (N, 3) (any
     /// subset), evaluated at `targets` (M, 3) or, if None, at the particles themselves. `images`
-    /// adds image copies of the sources (the targets stay where they are).
-    #[pyo3(signature = (positions, alpha = None, source = None, dipole = None, *, targets = None, gradient = false, images = None))]
+    /// adds image copies of the sources (the targets stay where they are). `core_sizes` (N,)
+    /// gives each particle its own core size σ_p (Gaussian kernel only; cells are then
+    /// translated beyond 8 of their largest σ_p, with the singular far field).
+    #[pyo3(signature = (positions, alpha = None, source = None, dipole = None, *, targets = None, gradient = false, images = None, core_sizes = None))]
     #[allow(clippy::too_many_arguments, clippy::type_complexity)]
     fn evaluate<'py>(
         &mut self,
@@ -440,8 +450,9 @@ impl Fmm {
         targets: Option<&Bound<'py, PyAny>>,
         gradient: bool,
         images: Option<&Images>,
+        core_sizes: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Option<Bound<'py, PyArray3<f64>>>)> {
-        let inputs = Inputs::extract(positions, alpha, source, dipole, targets, images, gradient)?;
+        let inputs = Inputs::extract(positions, alpha, source, dipole, core_sizes, targets, images, gradient)?;
         let (s, t) = inputs.views();
         let (images, output) = (&inputs.images, inputs.output);
         let Self { fmm, field, pool, .. } = self;
@@ -502,7 +513,7 @@ impl Fmm {
 /// The direct O(N·M) sum: the same arguments and results as `Fmm.evaluate`, exact to round-off.
 /// The oracle to check the FMM against.
 #[pyfunction]
-#[pyo3(signature = (positions, alpha = None, source = None, dipole = None, *, targets = None, gradient = false, images = None, kernel = "gaussian", sigma = None, threads = None))]
+#[pyo3(signature = (positions, alpha = None, source = None, dipole = None, *, targets = None, gradient = false, images = None, kernel = "gaussian", sigma = None, threads = None, core_sizes = None))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn direct<'py>(
     py: Python<'py>,
@@ -516,10 +527,11 @@ fn direct<'py>(
     kernel: &str,
     sigma: Option<f64>,
     threads: Option<usize>,
+    core_sizes: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Option<Bound<'py, PyArray3<f64>>>)> {
     let spec = kernel_spec(kernel, sigma)?;
     let pool = thread_pool(threads)?;
-    let inputs = Inputs::extract(positions, alpha, source, dipole, targets, images, gradient)?;
+    let inputs = Inputs::extract(positions, alpha, source, dipole, core_sizes, targets, images, gradient)?;
     let (s, t) = inputs.views();
     let (images, output) = (&inputs.images, inputs.output);
     let field = py

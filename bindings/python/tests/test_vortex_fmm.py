@@ -119,6 +119,34 @@ def test_fmm_matches_numpy_sum_velocity_and_gradient(cloud):
     np.testing.assert_array_equal(u3, u2)  # a reused workspace gives the same bits
 
 
+def test_per_particle_core_sizes(cloud):
+    # Each particle with its own σ_p (up to a factor 3 either way): numpy_direct takes the
+    # cores per column. The direct sum agrees to 1e-10 as above; the FMM at the tight setting
+    # within TIGHT_BOUND (with mixed cores, cells are translated with the singular tensor only,
+    # beyond 8 of their largest σ_p, and the rest is done pair by pair).
+    x, alpha, source, sigma = cloud
+    cores = sigma * np.exp(np.random.default_rng(5).uniform(-1.1, 1.1, len(x)))
+    u_np, g_np = numpy_direct(x, alpha, source, cores, x)
+    u, g = vf.direct(x, alpha, source, sigma=sigma, gradient=True, core_sizes=cores)
+    assert rel(u, u_np) < 1e-10
+    assert rel(g, g_np) < 1e-10
+    fmm = vf.Fmm("gaussian", sigma=sigma, **TIGHT)
+    u, g = fmm.evaluate(x, alpha, source, gradient=True, core_sizes=cores)
+    assert rel(u, u_np) < TIGHT_BOUND
+    assert rel(g, g_np) < TIGHT_BOUND
+    assert fmm.stats["n_m2l"] > 0
+    bad = cores.copy()
+    bad[3] = 0.0
+    with pytest.raises(vf.InvalidCoreSizeError) as e:
+        fmm.evaluate(x, alpha, core_sizes=bad)
+    assert message(e).startswith("invalid core size 0 (index 3)")
+    with pytest.raises(vf.LengthMismatchError):
+        fmm.evaluate(x, alpha, core_sizes=cores[:-1])
+    with pytest.raises(vf.InvalidCoreSizeError) as e:
+        vf.direct(x, alpha, kernel="singular", core_sizes=cores)
+    assert "per-particle core sizes need a mollified kernel" in message(e)
+
+
 def test_gradient_layout_is_du_i_dx_j(cloud):
     # Centred differences with h = 1e-5: truncation O(h²) ≈ 1e-10 relative plus round-off / h
     # ≈ 1e-11, so 1e-6 relative catches a transposed (i, j) at once.
