@@ -18,7 +18,8 @@ use std::time::Instant;
 use clap::Parser;
 use serde_json::json;
 use vortex_fmm::testing::{
-    Distribution, SplitMix64, Strengths, cloud_with, images_around, median, rel_l2_mat, rel_l2_vec, spread_core_sizes,
+    Distribution, SplitMix64, Strengths, cloud_with, graded_core_sizes, images_around, median, rel_l2_mat, rel_l2_vec,
+    spread_core_sizes,
 };
 use vortex_fmm::{Fmm, FmmParams, Gaussian, Kernel, Output, Par, Singular, Sources, Targets, Vec3, direct};
 
@@ -44,6 +45,11 @@ struct Args {
     /// Gaussian only; absent: every particle has σ).
     #[arg(long)]
     sigma_spread: Option<f64>,
+    /// How per-particle cores are laid out: random (independent per particle, the hardest case:
+    /// every cell holds nearly the whole range) | graded (growing along x,
+    /// `testing::graded_core_sizes`).
+    #[arg(long, default_value = "random")]
+    sigma_layout: String,
     /// Expansion order p.
     #[arg(long, default_value_t = 6)]
     order: usize,
@@ -111,9 +117,11 @@ fn main() {
 fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
     let c = cloud_with(args.dist, args.n, args.seed, args.strengths);
     let cores = match (kernel.core_size(), args.sigma_spread) {
-        (Some(sigma), Some(spread)) if spread.is_finite() && spread > 0.0 => {
-            Some(spread_core_sizes(args.n, sigma, spread, args.seed))
-        }
+        (Some(sigma), Some(spread)) if spread.is_finite() && spread > 0.0 => match args.sigma_layout.as_str() {
+            "random" => Some(spread_core_sizes(args.n, sigma, spread, args.seed)),
+            "graded" => Some(graded_core_sizes(&c.positions, sigma, spread)),
+            other => return Err(format!("unknown --sigma-layout '{other}': expected random or graded")),
+        },
         (_, None) => None,
         (_, Some(spread)) => {
             return Err(format!(
@@ -207,6 +215,7 @@ fn run<K: Kernel>(args: &Args, kernel: K) -> Result<serde_json::Value, String> {
         "kernel": args.kernel,
         "sigma_over_h": if args.kernel == "gaussian" { Some(args.sigma_over_h) } else { None },
         "sigma_spread": args.sigma_spread,
+        "sigma_layout": args.sigma_spread.map(|_| args.sigma_layout.clone()),
         "h": c.h(),
         "order": stats.params.order,
         "theta": stats.params.theta,

@@ -29,6 +29,10 @@
 //!   pseudovector rule det(R) R α for vortex strengths: one blade of a propeller plus Z − 1 copies.
 //! * **Tolerance mode.** [`Fmm::with_tolerance`] picks p, θ and the leaf size for a requested relative
 //!   error and reports its sampled estimate ([`tolerance`]).
+//! * **Per-particle core sizes.** [`Sources::with_core_sizes`]: each particle's own σ_p, by
+//!   rescaling the kernel's pair factors (D_n(r; σ_p) = λ^(2n+1) D_n(λr; σ), λ = σ/σ_p,
+//!   [`Kernel::core_size`]); cells are translated with the singular tensor only, beyond the
+//!   switch scaled to their largest σ_p.
 //! * **Pair sums.** Sums over neighbours within a cutoff, with images ([`pairs`]).
 //!
 //! ## Symbols

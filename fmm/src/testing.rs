@@ -175,6 +175,22 @@ pub fn spread_core_sizes(n: usize, sigma: f64, spread: f64, seed: u64) -> Vec<f6
     (0..n).map(|_| sigma * spread.powf(rng.range(-1.0, 1.0))).collect()
 }
 
+/// Per-particle core sizes graded along x: σ_p = σ·spread^(2t − 1) with t = (x_p − x_min)/(x_max −
+/// x_min), from σ/spread at one end of the cloud to σ·spread at the other (a wake whose cores
+/// grow downstream). Neighbours have nearly equal cores, unlike [`spread_core_sizes`].
+pub fn graded_core_sizes(positions: &[Vec3], sigma: f64, spread: f64) -> Vec<f64> {
+    let (lo, hi) = positions
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p.x), hi.max(p.x))
+        });
+    let width = if hi > lo { hi - lo } else { 1.0 };
+    positions
+        .iter()
+        .map(|p| sigma * spread.powf(2.0 * (p.x - lo) / width - 1.0))
+        .collect()
+}
+
 const HELIX_RADIUS: f64 = 0.5;
 const HELIX_PITCH: f64 = 0.5;
 const HELIX_TURNS: f64 = 4.0;
