@@ -64,6 +64,22 @@ module vortex_fmm
             type(c_ptr), value :: positions, alpha, source, dipole, targets, images, velocity, gradient
             integer(c_int32_t) :: vfmm_direct
         end function
+        function vfmm_evaluate_cores(fmm, n, positions, alpha, source, dipole, core_sizes, m, targets, images, &
+                velocity, gradient) bind(c)
+            import :: c_int32_t, c_size_t, c_ptr
+            type(c_ptr), value :: fmm, positions, alpha, source, dipole, core_sizes, targets, images, velocity, gradient
+            integer(c_size_t), value :: n, m
+            integer(c_int32_t) :: vfmm_evaluate_cores
+        end function
+        function vfmm_direct_cores(kernel, core_size, threads, n, positions, alpha, source, dipole, core_sizes, m, &
+                targets, images, velocity, gradient) bind(c)
+            import :: c_int32_t, c_size_t, c_double, c_ptr
+            integer(c_int32_t), value :: kernel, threads
+            real(c_double), value :: core_size
+            integer(c_size_t), value :: n, m
+            type(c_ptr), value :: positions, alpha, source, dipole, core_sizes, targets, images, velocity, gradient
+            integer(c_int32_t) :: vfmm_direct_cores
+        end function
         function vfmm_last_stats(fmm, out) bind(c)
             import :: c_int32_t, c_ptr, vfmm_stats
             type(c_ptr), value :: fmm

@@ -107,6 +107,21 @@ int32_t vfmm_direct(int32_t kernel, double core_size, int32_t threads, size_t n,
                     const double *dipole, size_t m, const double *targets,
                     const vfmm_images *images, double *velocity, double *gradient);
 
+/* vfmm_evaluate and vfmm_direct with per-particle core sizes: core_sizes holds n doubles sigma_p
+ * > 0 (or is NULL for the kernel's own core size); particle p's field is that of the kernel with
+ * core sigma_p. Gaussian kernel only (VFMM_ERR_INVALID_CORE_SIZE otherwise, and for a sigma_p that
+ * is not finite and > 0 or more than 1e40 times the kernel's core size). Cell pairs are then
+ * translated with the singular far field only, beyond 8 of their largest sigma_p. */
+int32_t vfmm_evaluate_cores(vfmm_fmm *fmm, size_t n, const double *positions, const double *alpha,
+                            const double *source, const double *dipole, const double *core_sizes,
+                            size_t m, const double *targets, const vfmm_images *images,
+                            double *velocity, double *gradient);
+int32_t vfmm_direct_cores(int32_t kernel, double core_size, int32_t threads, size_t n,
+                          const double *positions, const double *alpha, const double *source,
+                          const double *dipole, const double *core_sizes, size_t m,
+                          const double *targets, const vfmm_images *images, double *velocity,
+                          double *gradient);
+
 /* Diagnostics of the last successful vfmm_evaluate on this handle. */
 int32_t vfmm_last_stats(const vfmm_fmm *fmm, vfmm_stats *out);
 

@@ -117,7 +117,9 @@ impl From<FmmError> for Failure {
     fn from(e: FmmError) -> Self {
         let code = match &e {
             FmmError::NonFinite { .. } => VFMM_ERR_NON_FINITE,
-            FmmError::InvalidCoreSize { .. } => VFMM_ERR_INVALID_CORE_SIZE,
+            FmmError::InvalidCoreSize { .. }
+            | FmmError::CoreSizeOutOfRange { .. }
+            | FmmError::CoreSizesUnsupported { .. } => VFMM_ERR_INVALID_CORE_SIZE,
             FmmError::LengthMismatch { .. } => VFMM_ERR_LENGTH_MISMATCH,
             FmmError::InvalidParams(_) | FmmError::InvalidCutoff { .. } => VFMM_ERR_INVALID_PARAMS,
             FmmError::InvalidImages(_) => VFMM_ERR_INVALID_IMAGES,
@@ -209,6 +211,7 @@ struct RawProblem {
     alpha: *const f64,
     source: *const f64,
     dipole: *const f64,
+    core_sizes: *const f64,
     m: usize,
     targets: *const f64,
     images: *const VfmmImages,
@@ -232,8 +235,8 @@ impl RawProblem {
     ///
     /// # Safety
     /// The array contract of `vfmm_evaluate` in the header: `positions` 3n doubles, `alpha` and
-    /// `dipole` 3n or NULL, `source` n or NULL, `targets` 3m or NULL, `images` NULL or live, all
-    /// unchanged for `'a`.
+    /// `dipole` 3n or NULL, `source` and `core_sizes` n or NULL, `targets` 3m or NULL, `images`
+    /// NULL or live, all unchanged for `'a`.
     unsafe fn read<'a>(self) -> Result<Problem<'a>, Failure> {
         let RawProblem { n, m, .. } = self;
         if self.velocity.is_null() && m > 0 {
@@ -248,6 +251,8 @@ impl RawProblem {
         }
         // SAFETY: n doubles at source, or NULL.
         sources.source = unsafe { optional_doubles(self.source, n) };
+        // SAFETY: n doubles at core_sizes, or NULL.
+        sources.core_size = unsafe { optional_doubles(self.core_sizes, n) };
         if !self.dipole.is_null() {
             // SAFETY: 3n doubles at a non-null dipole.
             sources.dipole = Some(unsafe { points(self.dipole, n, "dipole") }?);
@@ -471,6 +476,47 @@ pub unsafe extern "C" fn vfmm_evaluate(
     velocity: *mut f64,
     gradient: *mut f64,
 ) -> i32 {
+    // SAFETY: the same contract, with no core sizes.
+    unsafe {
+        vfmm_evaluate_cores(
+            fmm,
+            n,
+            positions,
+            alpha,
+            source,
+            dipole,
+            std::ptr::null(),
+            m,
+            targets,
+            images,
+            velocity,
+            gradient,
+        )
+    }
+}
+
+/// [`vfmm_evaluate`] with per-particle core sizes: `core_sizes` holds n doubles σ_p (or is NULL
+/// for the kernel's own core size), each particle's field that of the kernel with core σ_p
+/// (Gaussian kernel only).
+///
+/// # Safety
+/// As [`vfmm_evaluate`], and `core_sizes` holds n doubles or is NULL.
+#[unsafe(no_mangle)]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn vfmm_evaluate_cores(
+    fmm: *mut VfmmFmm,
+    n: usize,
+    positions: *const f64,
+    alpha: *const f64,
+    source: *const f64,
+    dipole: *const f64,
+    core_sizes: *const f64,
+    m: usize,
+    targets: *const f64,
+    images: *const VfmmImages,
+    velocity: *mut f64,
+    gradient: *mut f64,
+) -> i32 {
     guard(|| {
         // SAFETY: NULL or a live handle (the caller's guarantee); no other reference exists.
         let h = unsafe { fmm.as_mut() }.ok_or_else(|| null("fmm"))?;
@@ -480,6 +526,7 @@ pub unsafe extern "C" fn vfmm_evaluate(
             alpha,
             source,
             dipole,
+            core_sizes,
             m,
             targets,
             images,
@@ -521,6 +568,50 @@ pub unsafe extern "C" fn vfmm_direct(
     velocity: *mut f64,
     gradient: *mut f64,
 ) -> i32 {
+    // SAFETY: the same contract, with no per-particle core sizes.
+    unsafe {
+        vfmm_direct_cores(
+            kernel,
+            core_size,
+            threads,
+            n,
+            positions,
+            alpha,
+            source,
+            dipole,
+            std::ptr::null(),
+            m,
+            targets,
+            images,
+            velocity,
+            gradient,
+        )
+    }
+}
+
+/// [`vfmm_direct`] with per-particle core sizes (`core_sizes`: n doubles or NULL), the oracle of
+/// [`vfmm_evaluate_cores`].
+///
+/// # Safety
+/// As [`vfmm_evaluate_cores`].
+#[unsafe(no_mangle)]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn vfmm_direct_cores(
+    kernel: i32,
+    core_size: f64,
+    threads: i32,
+    n: usize,
+    positions: *const f64,
+    alpha: *const f64,
+    source: *const f64,
+    dipole: *const f64,
+    core_sizes: *const f64,
+    m: usize,
+    targets: *const f64,
+    images: *const VfmmImages,
+    velocity: *mut f64,
+    gradient: *mut f64,
+) -> i32 {
     guard(|| {
         let spec = kernel_spec(kernel, core_size)?;
         let pool = thread_pool(threads)?;
@@ -530,6 +621,7 @@ pub unsafe extern "C" fn vfmm_direct(
             alpha,
             source,
             dipole,
+            core_sizes,
             m,
             targets,
             images,

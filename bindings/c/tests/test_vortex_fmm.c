@@ -46,15 +46,16 @@ static void gaussian_d(double r, double sigma, double *d1, double *d2) {
     *d2 = inv4pi * (fp * r - 3.0 * f) / (r * r * r * r * r);
 }
 
-/* u_i = D1 (r x a)_i, du_i/dx_j = D2 r_j (r x a)_i + D1 eps_ijl a_l, r = target - particle. */
-static void direct_loop(size_t n, const double *x, const double *a, double sigma, size_t m,
-                        const double *t, double *u, double *g) {
+/* u_i = D1 (r x a)_i, du_i/dx_j = D2 r_j (r x a)_i + D1 eps_ijl a_l, r = target - particle;
+ * particle p has core cores[p], or sigma when cores is NULL. */
+static void direct_loop_cores(size_t n, const double *x, const double *a, const double *cores, double sigma,
+                              size_t m, const double *t, double *u, double *g) {
     for (size_t k = 0; k < m; k++) {
         double uk[3] = {0, 0, 0}, gk[9] = {0};
         for (size_t p = 0; p < n; p++) {
             double r[3] = {t[3 * k] - x[3 * p], t[3 * k + 1] - x[3 * p + 1], t[3 * k + 2] - x[3 * p + 2]};
             double rn = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), d1, d2;
-            gaussian_d(rn, sigma, &d1, &d2);
+            gaussian_d(rn, cores ? cores[p] : sigma, &d1, &d2);
             const double *al = a + 3 * p;
             double rxa[3] = {r[1] * al[2] - r[2] * al[1], r[2] * al[0] - r[0] * al[2], r[0] * al[1] - r[1] * al[0]};
             /* e[3i + j] = eps_ijl a_l */
@@ -67,6 +68,11 @@ static void direct_loop(size_t n, const double *x, const double *a, double sigma
         memcpy(u + 3 * k, uk, sizeof uk);
         memcpy(g + 9 * k, gk, sizeof gk);
     }
+}
+
+static void direct_loop(size_t n, const double *x, const double *a, double sigma, size_t m,
+                        const double *t, double *u, double *g) {
+    direct_loop_cores(n, x, a, NULL, sigma, m, t, u, g);
 }
 
 static double rel_l2(size_t len, const double *a, const double *b) {
@@ -177,6 +183,46 @@ static void test_fmm_against_c_loop(void) {
     vfmm_free(ft);
     vfmm_free(fmm);
     free(x), free(a), free(u), free(g), free(ur), free(gr), free(ud), free(gd), free(u2);
+}
+
+static void test_core_sizes(void) {
+    /* Per-particle cores between sigma/3 and 3 sigma on the ring: vfmm_direct_cores against the C
+     * loop with each particle's own core (round-off, 1e-11 as above), the FMM at p = 12,
+     * theta = 0.4 against it to 1e-6 (its singular far field converges at least as fast as the
+     * uniform core's), and the errors of bad cores. */
+    const size_t n = 2000;
+    const double sigma = 0.02;
+    unsigned long long seed = 7;
+    double *x = malloc(3 * n * sizeof *x), *a = malloc(3 * n * sizeof *a), *c = malloc(n * sizeof *c);
+    double *u = malloc(3 * n * sizeof *u), *g = malloc(9 * n * sizeof *g);
+    double *ur = malloc(3 * n * sizeof *u), *gr = malloc(9 * n * sizeof *g);
+    ring(n, x, a, 3);
+    for (size_t p = 0; p < n; p++) c[p] = sigma * exp(log(3.0) * (2.0 * rnd(&seed) - 1.0));
+    direct_loop_cores(n, x, a, c, sigma, n, x, ur, gr);
+    int st = vfmm_direct_cores(VFMM_KERNEL_GAUSSIAN, sigma, 0, n, x, a, NULL, NULL, c, n, NULL, NULL, u, g);
+    CHECK(st == VFMM_OK, "vfmm_direct_cores: %s", vfmm_last_error());
+    CHECK(rel_l2(3 * n, u, ur) < 1e-11 && rel_l2(9 * n, g, gr) < 1e-11, "direct cores: %g %g",
+          rel_l2(3 * n, u, ur), rel_l2(9 * n, g, gr));
+    vfmm_options o = vfmm_default_options();
+    o.order = 12;
+    o.theta = 0.4;
+    vfmm_fmm *fmm = NULL;
+    CHECK(vfmm_create(VFMM_KERNEL_GAUSSIAN, sigma, &o, &fmm) == VFMM_OK, "create: %s", vfmm_last_error());
+    st = vfmm_evaluate_cores(fmm, n, x, a, NULL, NULL, c, n, NULL, NULL, u, g);
+    CHECK(st == VFMM_OK, "evaluate_cores: %s", vfmm_last_error());
+    double eu = rel_l2(3 * n, u, ur), eg = rel_l2(9 * n, g, gr);
+    printf("FMM with per-particle cores, p=12 theta=0.4 vs C loop, n=%zu: err u %.2e, err grad u %.2e\n", n, eu, eg);
+    CHECK(eu < 1e-6 && eg < 1e-6, "fmm cores errors %g %g", eu, eg);
+    c[5] = -1.0;
+    st = vfmm_evaluate_cores(fmm, n, x, a, NULL, NULL, c, n, NULL, NULL, u, g);
+    CHECK(st == VFMM_ERR_INVALID_CORE_SIZE && strstr(vfmm_last_error(), "index 5") != NULL, "bad core: %d %s", st,
+          vfmm_last_error());
+    c[5] = sigma;
+    st = vfmm_direct_cores(VFMM_KERNEL_SINGULAR, 0.0, 0, n, x, a, NULL, NULL, c, n, NULL, NULL, u, g);
+    CHECK(st == VFMM_ERR_INVALID_CORE_SIZE && strstr(vfmm_last_error(), "per-particle core sizes") != NULL,
+          "singular with cores: %d %s", st, vfmm_last_error());
+    vfmm_free(fmm);
+    free(x), free(a), free(c), free(u), free(g), free(ur), free(gr);
 }
 
 static void test_images(void) {
@@ -316,6 +362,7 @@ static void test_errors(void) {
 
 int main(void) {
     test_fmm_against_c_loop();
+    test_core_sizes();
     test_images();
     test_errors();
     if (failures) {
