@@ -218,13 +218,23 @@ fn p2p_mode<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, cons
         let n_full = (end - start) / LANES * LANES;
         let mut j = start;
         while j < start + n_full {
-            let chunk = Chunk::<VORT, SRC, DIP, CORE>::load(src, j, LANES, core);
-            pair_lanes::<K, GRAD, VORT, SRC, DIP, CORE>(kernel, mode.singular_r2, &chunk, x, &mut acc);
+            let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, LANES);
+            if CORE {
+                let lam = core_scales(src, j, LANES, core);
+                core_pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, mode.singular_r2, &chunk, &lam, x, &mut acc);
+            } else {
+                pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, mode.singular_r2, &chunk, x, &mut acc);
+            }
             j += LANES;
         }
         if j < end {
-            let chunk = Chunk::<VORT, SRC, DIP, CORE>::load(src, j, end - j, core);
-            pair_lanes::<K, GRAD, VORT, SRC, DIP, CORE>(kernel, mode.singular_r2, &chunk, x, &mut acc);
+            let chunk = Chunk::<VORT, SRC, DIP>::load(src, j, end - j);
+            if CORE {
+                let lam = core_scales(src, j, end - j, core);
+                core_pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, mode.singular_r2, &chunk, &lam, x, &mut acc);
+            } else {
+                pair_lanes::<K, GRAD, VORT, SRC, DIP>(kernel, mode.singular_r2, &chunk, x, &mut acc);
+            }
         }
     }
     for c in 0..3 {
@@ -238,31 +248,32 @@ fn p2p_mode<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, cons
 }
 
 /// Up to LANES sources copied into fixed-size arrays; unused lanes have zero strength.
-struct Chunk<const VORT: bool, const SRC: bool, const DIP: bool, const CORE: bool> {
+struct Chunk<const VORT: bool, const SRC: bool, const DIP: bool> {
     y: [[f64; LANES]; 3],
     a: [[f64; LANES]; 3],
     s: [f64; LANES],
     m: [[f64; LANES]; 3],
-    /// λ_p = σ_K/σ_p per lane (CORE only; 1 in unused lanes).
-    lam: [f64; LANES],
 }
 
-impl<const VORT: bool, const SRC: bool, const DIP: bool, const CORE: bool> Chunk<VORT, SRC, DIP, CORE> {
-    /// Sources j..j + n; `core` is the kernel's core size σ_K (used with CORE).
+/// λ_p = σ_K/σ_p of sources j..j + n (`core` = σ_K), 1 in the unused lanes.
+#[inline(always)]
+fn core_scales(src: &SourceSoa, j: usize, n: usize, core: f64) -> [f64; LANES] {
+    let mut lam = [1.0; LANES];
+    for (l, &inv) in lam[..n].iter_mut().zip(&src.inv_core[j..j + n]) {
+        *l = core * inv;
+    }
+    lam
+}
+
+impl<const VORT: bool, const SRC: bool, const DIP: bool> Chunk<VORT, SRC, DIP> {
     #[inline(always)]
-    fn load(src: &SourceSoa, j: usize, n: usize, core: f64) -> Self {
+    fn load(src: &SourceSoa, j: usize, n: usize) -> Self {
         let mut c = Self {
             y: [[0.0; LANES]; 3],
             a: [[0.0; LANES]; 3],
             s: [0.0; LANES],
             m: [[0.0; LANES]; 3],
-            lam: [1.0; LANES],
         };
-        if CORE {
-            for (l, &inv) in c.lam[..n].iter_mut().zip(&src.inv_core[j..j + n]) {
-                *l = core * inv;
-            }
-        }
         for d in 0..3 {
             // Padding lanes sit on the first source of the chunk: a finite separation, zero strength.
             c.y[d] = [src.pos[d][j]; LANES];
@@ -282,10 +293,10 @@ impl<const VORT: bool, const SRC: bool, const DIP: bool, const CORE: bool> Chunk
 }
 
 #[inline(always)]
-fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool, const CORE: bool>(
+fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
     kernel: &K,
     singular_r2: f64,
-    c: &Chunk<VORT, SRC, DIP, CORE>,
+    c: &Chunk<VORT, SRC, DIP>,
     x: [f64; 3],
     acc: &mut Acc,
 ) {
@@ -301,13 +312,9 @@ fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, co
             r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
         })
     };
-    if CORE {
-        core_pair_lanes::<K, GRAD, VORT, SRC, DIP, CORE>(kernel, singular_r2, c, &chunk_r2(), x, acc);
-        return;
-    }
     if GRAD && kernel.has_chunk_forms() {
         let f = kernel.pair_factor_lanes(&chunk_r2(), singular_r2);
-        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |l, _| PairFactors {
+        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |l, _| PairFactors {
             d1: f.d1[l],
             d2: f.d2[l],
             d3: f.d3[l],
@@ -319,9 +326,9 @@ fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, co
     // the switch underflowed): the kernel's own factors, which then must stay the exact ones.
     let has_switch = kernel.has_chunk_forms() && singular_r2.is_finite() && singular_r2 > 0.0;
     if has_switch && min_lanes(&chunk_r2()) >= singular_r2 {
-        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |_, r2| Singular.pair_factors(r2));
+        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |_, r2| Singular.pair_factors(r2));
     } else {
-        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |_, r2| kernel.pair_factors(r2));
+        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |_, r2| kernel.pair_factors(r2));
     }
 }
 
@@ -330,24 +337,20 @@ fn pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, co
 /// own switch, so a pair takes the singular factors beyond the switch scaled to its σ_p; a
 /// chunk wholly beyond takes them at the true r (the singular kernel has no core to scale).
 #[inline(always)]
-fn core_pair_lanes<
-    K: Kernel,
-    const GRAD: bool,
-    const VORT: bool,
-    const SRC: bool,
-    const DIP: bool,
-    const CORE: bool,
->(
+fn core_pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
     kernel: &K,
     singular_r2: f64,
-    c: &Chunk<VORT, SRC, DIP, CORE>,
-    r2: &[f64; LANES],
+    c: &Chunk<VORT, SRC, DIP>,
+    lam: &[f64; LANES],
     x: [f64; 3],
     acc: &mut Acc,
 ) {
-    let scaled: [f64; LANES] = std::array::from_fn(|l| r2[l] * (c.lam[l] * c.lam[l]));
+    let scaled: [f64; LANES] = std::array::from_fn(|l| {
+        let r = [x[0] - c.y[0][l], x[1] - c.y[1][l], x[2] - c.y[2][l]];
+        (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) * (lam[l] * lam[l])
+    });
     if singular_r2.is_finite() && singular_r2 > 0.0 && min_lanes(&scaled) >= singular_r2 {
-        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |_, r2| Singular.pair_factors(r2));
+        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |_, r2| Singular.pair_factors(r2));
         return;
     }
     // λ_p³, λ_p⁵, λ_p⁷ D_n(λ_p r).
@@ -363,17 +366,17 @@ fn core_pair_lanes<
     };
     if GRAD && kernel.has_chunk_forms() {
         let f = kernel.pair_factor_lanes(&scaled, singular_r2);
-        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |l, _| {
+        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |l, _| {
             let f = PairFactors {
                 d1: f.d1[l],
                 d2: f.d2[l],
                 d3: f.d3[l],
             };
-            rescaled(f, c.lam[l])
+            rescaled(f, lam[l])
         });
     } else {
         // One fused loop, as the uniform velocity path (ARCHITECTURE.md).
-        accumulate::<GRAD, VORT, SRC, DIP, CORE>(c, x, acc, |l, _| rescaled(kernel.pair_factors(scaled[l]), c.lam[l]));
+        accumulate::<GRAD, VORT, SRC, DIP>(c, x, acc, |l, _| rescaled(kernel.pair_factors(scaled[l]), lam[l]));
     }
 }
 
@@ -395,8 +398,8 @@ fn min_lanes(v: &[f64; LANES]) -> f64 {
 /// Adds the chunk's pair fields to the lane accumulators, with the pair factors of lane l at
 /// squared separation r2 from `factors(l, r2)`.
 #[inline(always)]
-fn accumulate<const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool, const CORE: bool>(
-    c: &Chunk<VORT, SRC, DIP, CORE>,
+fn accumulate<const GRAD: bool, const VORT: bool, const SRC: bool, const DIP: bool>(
+    c: &Chunk<VORT, SRC, DIP>,
     x: [f64; 3],
     acc: &mut Acc,
     factors: impl Fn(usize, f64) -> PairFactors,
