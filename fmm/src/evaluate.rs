@@ -368,7 +368,8 @@ impl<K: Kernel> Run<'_, K> {
         ws.soa.fill(sources, Some(&ws.source_tree.perm));
         ws.cell_switch.clear();
         if let (Some(core), Some(far), false) = (core, far, ws.soa.inv_core.is_empty()) {
-            cell_switches(&ws.source_tree, &ws.soa.inv_core, far, core, &mut ws.cell_switch);
+            let inv_core = &ws.soa.inv_core;
+            cell_switches(&ws.source_tree, |i| inv_core[i], far, core, &mut ws.cell_switch);
         }
         if let Targets::Points(points) = targets
             && !self.forest.is_some_and(|f| f.targets_are_sources)

@@ -734,8 +734,7 @@ impl Tuner {
         let switch = kernel.singular_beyond_within(self.singular_tol());
         let mut cell_switch = Vec::new();
         if let (Some(sigma), Some(core), Some(far)) = (problem.sources.core_size, kernel.core_size(), switch) {
-            let inv_core: Vec<f64> = src.perm.iter().map(|&i| 1.0 / sigma[i as usize]).collect();
-            cell_switches(&src, &inv_core, far, core, &mut cell_switch);
+            cell_switches(&src, |i| 1.0 / sigma[src.perm[i] as usize], far, core, &mut cell_switch);
         }
         let walk = DryWalk::new(&src, &tgt, &weight, switch)
             .with_cell_switch((!cell_switch.is_empty()).then_some(&cell_switch[..]));
@@ -1597,9 +1596,8 @@ mod tests {
         let mut tree = Octree::default();
         tree.rebuild(&c.positions, limits);
         let far = kernel.singular_beyond().expect("the Gaussian has a switch");
-        let inv_core: Vec<f64> = tree.perm.iter().map(|&i| 1.0 / cores[i as usize]).collect();
         let mut switches = Vec::new();
-        cell_switches(&tree, &inv_core, far, c.h(), &mut switches);
+        cell_switches(&tree, |i| 1.0 / cores[tree.perm[i] as usize], far, c.h(), &mut switches);
         let weight = vec![1.0; tree.cells.len()];
         let walk = DryWalk::new(&tree, &tree, &weight, Some(far)).with_cell_switch(Some(&switches));
         let per_task: Vec<_> = task_roots(&tree, 96).iter().map(|&r| walk.counted(r)).collect();

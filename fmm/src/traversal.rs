@@ -250,11 +250,10 @@ impl<K: Kernel> Scene<'_, K> {
 
 /// Per-particle core sizes: the singular switch of each cell of `tree` ([`Scene::cell_switch`]),
 /// i.e. `far`, the kernel's switch at its own core size `core`, scaled to the cell's largest σ_p,
-/// from `inv_core` = 1/σ_p in the tree's sorted order.
-pub(crate) fn cell_switches(tree: &Octree, inv_core: &[f64], far: f64, core: f64, out: &mut Vec<f64>) {
-    // max σ_p = 1/min(1/σ_p).
-    let neg_inv: Vec<f64> = inv_core.iter().map(|v| -v).collect();
-    tree.cell_max_into(&neg_inv, out);
+/// from `inv_core(i)` = 1/σ_p of the i-th point in the tree's sorted order.
+pub(crate) fn cell_switches(tree: &Octree, inv_core: impl Fn(usize) -> f64, far: f64, core: f64, out: &mut Vec<f64>) {
+    // max σ_p = 1/min(1/σ_p) = 1/(−max(−1/σ_p)).
+    tree.cell_max_into(|i| -inv_core(i), out);
     for v in out.iter_mut() {
         *v = far / (-*v * core);
     }

@@ -152,15 +152,15 @@ impl Octree {
         self.cells.iter().filter(|c| c.is_leaf()).count()
     }
 
-    /// The largest of `sorted` (one value per point, in sorted order) in each cell, into `out`
-    /// (one per cell; −∞ for an empty one): leaves from their points, the others from their
-    /// children, whose points are theirs. O(N + cells).
-    pub fn cell_max_into(&self, sorted: &[f64], out: &mut Vec<f64>) {
+    /// The largest `value(i)` over the points i (sorted order) of each cell, into `out` (one per
+    /// cell; −∞ for an empty one): leaves from their points, the others from their children,
+    /// whose points are theirs. O(N + cells), no allocation beyond `out`.
+    pub fn cell_max_into(&self, value: impl Fn(usize) -> f64, out: &mut Vec<f64>) {
         out.clear();
         out.resize(self.cells.len(), f64::NEG_INFINITY);
         for (id, cell) in self.cells.iter().enumerate().rev() {
             out[id] = if cell.is_leaf() {
-                sorted[cell.points()].iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                cell.points().map(&value).fold(f64::NEG_INFINITY, f64::max)
             } else {
                 cell.child_ids()
                     .iter()
@@ -352,7 +352,7 @@ mod tests {
         );
         let values: Vec<f64> = (0..pts.len()).map(|i| ((i * 7919) % 1009) as f64).collect();
         let mut out = Vec::new();
-        t.cell_max_into(&values, &mut out);
+        t.cell_max_into(|i| values[i], &mut out);
         for (cell, &m) in t.cells.iter().zip(&out) {
             let want = values[cell.points()].iter().copied().fold(f64::NEG_INFINITY, f64::max);
             assert_eq!(m.to_bits(), want.to_bits());
