@@ -112,6 +112,17 @@ fn direct_sum_with_per_particle_cores_is_each_particle_s_own_kernel() {
     let eu = rel_l2_vec(&got.velocity, &want_u);
     let eg = rel_l2_mat(&got.gradient, &want_g);
     assert!(eu <= 1e-10 && eg <= 1e-10, "u {eu:.2e}, ∇u {eg:.2e}");
+    // Velocity alone takes the per-lane loop (no chunk forms), to the same bound.
+    let u_only = direct::evaluate(
+        &kernel,
+        &sources,
+        Targets::Points(&probes),
+        Output::Velocity,
+        Par::Rayon,
+    )
+    .expect("valid");
+    let eu = rel_l2_vec(&u_only.velocity, &want_u);
+    assert!(u_only.gradient.is_empty() && eu <= 1e-10, "u alone {eu:.2e}");
 }
 
 #[test]
@@ -133,6 +144,14 @@ fn equal_per_particle_cores_give_the_kernel_s_own_field() {
     assert!(
         eu <= common::HIGH_TOL && eg <= common::HIGH_TOL,
         "fmm: u {eu:.2e}, ∇u {eg:.2e}"
+    );
+    // Velocity alone: the per-lane pair loop and no gradient work, to the same bound.
+    let mut f = Fmm::new(kernel, common::high_params()).expect("valid");
+    let (u_only, _) = f.evaluate(&per, Targets::Sources, Output::Velocity).expect("valid");
+    let eu = rel_l2_vec(&u_only.velocity, &exact.velocity);
+    assert!(
+        u_only.gradient.is_empty() && eu <= common::HIGH_TOL,
+        "fmm u alone {eu:.2e}"
     );
 }
 
