@@ -8,7 +8,6 @@ use rayon::prelude::{IntoParallelIterator, ParallelIterator};
 use crate::direct::{PairMode, PointField, SourceSoa, validate_inputs};
 use crate::error::{FmmError, ParamError};
 use crate::expansion::MultiIndexTable;
-use crate::expansion::derivatives::TensorScratch;
 use crate::images::Images;
 use crate::kernel::gaussian::SINGULAR_BEYOND_SIGMAS;
 use crate::kernel::{Kernel, Output};
@@ -16,7 +15,9 @@ use crate::params::{FmmParams, Par};
 use crate::passes::{Downward, fold_all_harmonic, upward_subtree, upward_top_cell};
 use crate::sources::{Field, Sources, Targets};
 use crate::tolerance::{Accuracy, ErrorEstimate, Problem, TuneConfig, Tuner};
-use crate::traversal::{Counts, HarmonicLocals, RISK_CORES, Scene, TaskOutput, cell_switches, risky_targets};
+use crate::traversal::{
+    Counts, HarmonicLocals, PendingM2l, RISK_CORES, Scene, TaskOutput, cell_switches, risky_targets,
+};
 use crate::tree::{Octree, TreeLimits, task_roots};
 use crate::workspace::Workspace;
 
@@ -465,10 +466,9 @@ impl<K: Kernel> Run<'_, K> {
                 harmonic: HarmonicLocals::new(if harmonic { n_cells } else { 0 }),
                 risky: vec![false; if self.track_risk { n_cells } else { 0 }],
                 acc,
-                tensor: vec![0.0; n],
+                pending: PendingM2l::new(table.order(), n),
                 near: Vec::new(),
                 gathered: SourceSoa::default(),
-                scratch: TensorScratch::default(),
                 counts: Counts::default(),
             });
         }
@@ -484,6 +484,7 @@ impl<K: Kernel> Run<'_, K> {
             for &source_root in source_roots {
                 scene.interact(out.root, source_root, &mut out);
             }
+            scene.flush_m2l(&mut out);
             let t1 = Instant::now();
             scene.near_field(&mut out);
             let t2 = Instant::now();

@@ -67,9 +67,9 @@ use rayon::prelude::{IntoParallelRefIterator, ParallelIterator};
 
 use crate::direct::{PairMode, PointField, SourceSoa, p2p};
 use crate::evaluate::Stats;
-use crate::expansion::derivatives::{TensorScratch, scaled_derivative_tensor_into};
+use crate::expansion::derivatives::{TENSOR_LANES, TensorLanesScratch, scaled_derivative_tensors_to_order_into};
 use crate::expansion::multi_index::n_coefficients;
-use crate::expansion::operators::m2l;
+use crate::expansion::operators::m2l_lanes_to_order;
 use crate::expansion::{Coef, MultiIndexTable};
 use crate::geom::Vec3;
 use crate::kernel::{Kernel, Output};
@@ -1074,18 +1074,25 @@ fn measure_unit_costs<K: Kernel>(kernel: &K, sources: &Sources<'_>, output: Outp
     let n = table.len();
     let m: Vec<Coef> = (0..n).map(|i| [1.0 / (i + 1) as f64; 4]).collect();
     let mut l: Vec<Coef> = vec![[0.0; 4]; n];
-    let mut tensor = vec![0.0; n];
-    let mut scratch = TensorScratch::default();
+    let mut tensors = vec![[0.0; TENSOR_LANES]; n];
+    let mut scratch = TensorLanesScratch::default();
+    // As the traversal translates: four pairs of one order per call (`traversal::PendingM2l`).
     let reps = 64;
     let t_tensor = best(&mut || {
-        for i in 0..reps {
-            let d = [3.0 + 0.01 * i as f64, 1.0, 0.5];
-            scaled_derivative_tensor_into(kernel, &table, d, 1.0, &mut scratch, &mut tensor);
+        for i in 0..reps / TENSOR_LANES {
+            let d = std::array::from_fn(|j| [3.0 + 0.01 * (TENSOR_LANES * i + j) as f64, 1.0, 0.5]);
+            scaled_derivative_tensors_to_order_into(kernel, &table, p, d, 1.0, &mut scratch, &mut tensors);
         }
     });
     let t_m2l = best(&mut || {
-        for _ in 0..reps {
-            m2l(&table, &tensor, &m, &mut l);
+        for _ in 0..reps / TENSOR_LANES {
+            m2l_lanes_to_order(&table, p, &tensors, [&m[..]; TENSOR_LANES], |a, sums| {
+                for sum in sums {
+                    for (c, s) in l[a].iter_mut().zip(sum) {
+                        *c += s;
+                    }
+                }
+            });
         }
     });
     std::hint::black_box(&l);

@@ -27,13 +27,20 @@
 //! u + ∇u) the errors grew by 1.1–1.4× (p = 14, θ = 0.6: 5.4e-5 → 6.0e-5 for ∇u; p = 8, θ = 0.7:
 //! 1.5e-3 → 2.1e-3) for a 2.0–2.4× faster far field.
 //!
+//! **Four pairs per translation.** An accepted pair waits in its group (tensor kind and order,
+//! [`PendingM2l`]) until the group holds four; the four tensors are then built in one lane-wide
+//! recurrence and translated by one four-lane M2L (`operators::m2l_lanes_to_order`,
+//! `m2l_harmonic_lanes_to_order`), which shares the index lists and the loop overhead of both.
+//! On one thread that took 1.6–2.9× less time per pair at orders 4–16 (`examples/operator_rate`,
+//! 2026-12-20).
+//!
 //! A task owns one target subtree: its locals and its targets' accumulators. Tasks never write
 //! outside what they own, so no locks are needed and results do not depend on the thread count.
 
 use crate::direct::{PairMode, PointField, SourceSoa, p2p};
-use crate::expansion::derivatives::{TensorScratch, scaled_derivative_tensor_to_order_into};
-use crate::expansion::operators::{m2l_harmonic_to_order, m2l_to_order};
-use crate::expansion::{Coef, MultiIndexTable};
+use crate::expansion::derivatives::{TENSOR_LANES, TensorLanesScratch, scaled_derivative_tensors_to_order_into};
+use crate::expansion::operators::{m2l_harmonic_lanes_to_order, m2l_lanes_to_order};
+use crate::expansion::{Coef, MultiIndexTable, N_CHANNELS};
 use crate::kernel::{Kernel, Singular};
 use crate::tree::Octree;
 
@@ -93,14 +100,13 @@ impl HarmonicLocals {
         }
     }
 
-    /// The harmonic local of cell `local`, created (zero) on first use.
-    fn slot_mut(&mut self, local: usize, nh: usize) -> &mut [Coef] {
+    /// Where in the pool the harmonic local of cell `local` starts, created (zero) on first use.
+    fn offset(&mut self, local: usize, nh: usize) -> usize {
         if self.slot[local] == u32::MAX {
             self.slot[local] = (self.pool.len() / nh) as u32;
             self.pool.resize(self.pool.len() + nh, [0.0; 4]);
         }
-        let s = self.slot[local] as usize;
-        &mut self.pool[s * nh..(s + 1) * nh]
+        self.slot[local] as usize * nh
     }
 
     /// The harmonic local of cell `local`, if it has one.
@@ -123,13 +129,40 @@ pub(crate) struct TaskOutput<'a> {
     /// Cells that received a risky translation (see [`Scene::risk_reach`]).
     pub risky: Vec<bool>,
     pub acc: &'a mut [PointField],
-    pub tensor: Vec<f64>,
+    /// Accepted cell pairs waiting for their tensors (see [`PendingM2l`]).
+    pub pending: PendingM2l,
     /// Near-field leaf pairs (target leaf, source leaf) found by the traversal, done afterwards.
     pub near: Vec<(u32, u32)>,
     /// The near-field sources of one target leaf, gathered contiguously (scratch).
     pub gathered: SourceSoa,
-    pub scratch: TensorScratch,
     pub counts: Counts,
+}
+
+/// One accepted cell pair: target cell (from the task's root), source cell, centre offset.
+type M2lPair = (u32, u32, [f64; 3]);
+
+/// Accepted M2L pairs grouped by tensor (singular or the kernel's own) and order, so that
+/// [`TENSOR_LANES`] pairs of a group share one lane-wide build of their derivative tensors
+/// ([`scaled_derivative_tensors_to_order_into`]; at the orders most pairs take, the tensor's
+/// recurrence costs about as much as the M2L, and most of it is loop overhead that the lanes
+/// share). A group is translated when it is full, and the rest when the traversal ends
+/// ([`Scene::flush_m2l`]), so each task's sums keep a fixed order.
+pub(crate) struct PendingM2l {
+    groups: Vec<Vec<M2lPair>>,
+    /// The tensors of one group, lane-interleaved.
+    tensors: Vec<[f64; TENSOR_LANES]>,
+    scratch: TensorLanesScratch,
+}
+
+impl PendingM2l {
+    /// Empty groups for expansions of order ≤ `order` (`n` coefficients).
+    pub fn new(order: usize, n: usize) -> Self {
+        Self {
+            groups: vec![Vec::with_capacity(TENSOR_LANES); 2 * (order + 1)],
+            tensors: vec![[0.0; TENSOR_LANES]; n],
+            scratch: TensorLanesScratch::default(),
+        }
+    }
 }
 
 impl<K: Kernel> Scene<'_, K> {
@@ -160,59 +193,97 @@ impl<K: Kernel> Scene<'_, K> {
     }
 
     fn m2l_cell(&self, a: u32, b: u32, d: [f64; 3], dist: f64, reach: f64, out: &mut TaskOutput<'_>) {
-        let n = self.table.len();
-        let la = (a - out.root) as usize;
-        let lb = b as usize;
+        let la = a - out.root;
         let (closest, rho) = (dist - reach, reach / dist);
         let singular = self.cell_switch.is_some() || self.singular_beyond.is_some_and(|far| closest >= far);
         if !singular && reach > self.risk_reach {
-            out.risky[la] = true;
+            out.risky[la as usize] = true;
         }
         let order = pair_order(self.table.order(), self.theta, rho);
+        let group = usize::from(singular) * (self.table.order() + 1) + order;
+        out.pending.groups[group].push((la, b, d));
+        if out.pending.groups[group].len() == TENSOR_LANES {
+            self.translate(group, out);
+        }
+        out.counts.m2l += 1;
+    }
+
+    /// Translates the pairs still waiting in [`PendingM2l`]; called once a task's traversal is done.
+    pub fn flush_m2l(&self, out: &mut TaskOutput<'_>) {
+        for group in 0..out.pending.groups.len() {
+            if !out.pending.groups[group].is_empty() {
+                self.translate(group, out);
+            }
+        }
+    }
+
+    /// Builds the tensors of the pairs of one group and adds their M2L, in the order the pairs were
+    /// found. A group of fewer than [`TENSOR_LANES`] pairs (only when a task's traversal ends) fills
+    /// the other lanes with its first pair and drops their sums.
+    fn translate(&self, group: usize, out: &mut TaskOutput<'_>) {
+        let (singular, order) = (group > self.table.order(), group % (self.table.order() + 1));
+        let pending = &mut out.pending;
+        let pairs = &pending.groups[group];
+        let lane_pair = |j: usize| *pairs.get(j).unwrap_or(&pairs[0]);
+        let r = std::array::from_fn(|j| lane_pair(j).2);
+        let t = &mut pending.tensors;
         if singular {
-            scaled_derivative_tensor_to_order_into(
+            scaled_derivative_tensors_to_order_into(
                 &Singular,
                 self.table,
                 order,
-                d,
+                r,
                 self.length,
-                &mut out.scratch,
-                &mut out.tensor,
+                &mut pending.scratch,
+                t,
             );
         } else {
-            scaled_derivative_tensor_to_order_into(
+            scaled_derivative_tensors_to_order_into(
                 self.kernel,
                 self.table,
                 order,
-                d,
+                r,
                 self.length,
-                &mut out.scratch,
-                &mut out.tensor,
+                &mut pending.scratch,
+                t,
             );
         }
+        let used = pairs.len();
+        let targets: [usize; TENSOR_LANES] = std::array::from_fn(|j| lane_pair(j).0 as usize);
+        let sources: [usize; TENSOR_LANES] = std::array::from_fn(|j| lane_pair(j).1 as usize);
         match self.harmonic_multipoles {
             Some(folded) if singular => {
                 let nh = self.table.harmonic_len();
-                m2l_harmonic_to_order(
-                    self.table,
-                    order,
-                    &out.tensor,
-                    &folded[lb * nh..(lb + 1) * nh],
-                    out.harmonic.slot_mut(la, nh),
-                );
+                let mh = sources.map(|b| &folded[b * nh..(b + 1) * nh]);
+                let offsets = targets.map(|la| out.harmonic.offset(la, nh));
+                let pool = &mut out.harmonic.pool;
+                m2l_harmonic_lanes_to_order(self.table, order, t, mh, |a, sums| {
+                    for (&offset, sum) in offsets[..used].iter().zip(sums) {
+                        let l = &mut pool[offset + a];
+                        for c in 0..N_CHANNELS {
+                            l[c] += sum[c];
+                        }
+                    }
+                });
             }
             _ => {
-                m2l_to_order(
-                    self.table,
-                    order,
-                    &out.tensor,
-                    &self.multipoles[lb * n..(lb + 1) * n],
-                    &mut out.locals[la * n..(la + 1) * n],
-                );
-                out.has_local[la] = true;
+                let n = self.table.len();
+                let m = sources.map(|b| &self.multipoles[b * n..(b + 1) * n]);
+                let locals = &mut *out.locals;
+                m2l_lanes_to_order(self.table, order, t, m, |a, sums| {
+                    for (&la, sum) in targets[..used].iter().zip(sums) {
+                        let l = &mut locals[la * n + a];
+                        for c in 0..N_CHANNELS {
+                            l[c] += sum[c];
+                        }
+                    }
+                });
+                for &la in &targets[..used] {
+                    out.has_local[la] = true;
+                }
             }
         }
-        out.counts.m2l += 1;
+        pending.groups[group].clear();
     }
 
     /// Does the near field of every target leaf of the task: all its source leaves in one pass per

@@ -6,10 +6,12 @@ mod common;
 
 use common::{EPS, points_in_ball, rng, scalars, vectors};
 use rand::Rng;
-use vortex_fmm::expansion::derivatives::{TensorScratch, derivative_tensor_into};
+use vortex_fmm::expansion::derivatives::{
+    TENSOR_LANES, TensorLanesScratch, TensorScratch, derivative_tensor_into, scaled_derivative_tensors_to_order_into,
+};
 use vortex_fmm::expansion::operators::{
-    ParticleStrength, PointDerivatives, add_harmonic_local, fold_harmonic, l2l, l2p, m2l, m2l_harmonic_to_order,
-    m2l_to_order, m2m, p2m,
+    ParticleStrength, PointDerivatives, add_harmonic_local, fold_harmonic, l2l, l2p, m2l, m2l_harmonic_lanes_to_order,
+    m2l_harmonic_to_order, m2l_lanes_to_order, m2l_to_order, m2m, p2m,
 };
 use vortex_fmm::expansion::{Coef, MultiIndexTable, N_CHANNELS};
 use vortex_fmm::testing::rel_l2_vec;
@@ -183,6 +185,106 @@ fn harmonic_m2l_equals_the_full_m2l_for_the_singular_kernel() {
                 let diff = (u - v).abs();
                 let dev = if diff > 0.0 { diff / largest } else { 0.0 };
                 assert!(dev <= 1e-13, "p={p} q={q} entry {i}: {u:e} vs {v:e}");
+            }
+        }
+    }
+}
+
+/// The four-lane M2L of the traversal (four pairs of one order, lane-interleaved tensors) against
+/// four single M2Ls, for the full and the harmonic operator, with two lanes sharing a target as
+/// in the traversal: the same terms, summed in a different order, so equal to round-off.
+#[test]
+fn lane_m2l_equals_four_single_m2ls() {
+    let g = Gaussian::new(0.5).expect("valid sigma");
+    for p in [0usize, 3, 8, MAX_ORDER] {
+        let table = MultiIndexTable::new(p);
+        let centres = [
+            (Vec3::new(0.1, -0.2, 0.05), Vec3::new(2.3, 1.1, -1.7)),
+            (Vec3::new(-1.0, 0.4, 0.3), Vec3::new(1.9, 0.8, 2.2)),
+            (Vec3::new(0.6, 0.6, -0.9), Vec3::new(-2.0, -1.5, 1.0)),
+            (Vec3::new(0.0, 0.3, 0.2), Vec3::new(2.3, 1.1, -1.7)),
+        ];
+        let m: Vec<Vec<Coef>> = (0..TENSOR_LANES)
+            .map(|j| {
+                multipole(
+                    &table,
+                    &cluster(40 + j as u64, 30, centres[j].0, 0.5),
+                    centres[j].0,
+                    false,
+                )
+            })
+            .collect();
+        let mut work = Vec::new();
+        let mh: Vec<Vec<Coef>> = m
+            .iter()
+            .map(|m| {
+                let mut out = vec![[0.0; N_CHANNELS]; table.harmonic_len()];
+                fold_harmonic(&table, m, &mut work, &mut out);
+                out
+            })
+            .collect();
+        let r: [[f64; 3]; TENSOR_LANES] = std::array::from_fn(|j| arr(centres[j].1 - centres[j].0));
+        // Lanes 0 and 3 add into one local, as pairs of one target cell do.
+        let target = [0usize, 1, 2, 0];
+        for q in [0, p / 2, p] {
+            for singular in [false, true] {
+                let mut t4 = vec![[0.0; TENSOR_LANES]; table.len()];
+                let mut scratch = TensorLanesScratch::default();
+                if singular {
+                    scaled_derivative_tensors_to_order_into(&Singular, &table, q, r, 1.0, &mut scratch, &mut t4);
+                } else {
+                    scaled_derivative_tensors_to_order_into(&g, &table, q, r, 1.0, &mut scratch, &mut t4);
+                }
+                let tensor = |j: usize| -> Vec<f64> { t4.iter().map(|v| v[j]).collect() };
+                let len = if singular { table.harmonic_len() } else { table.len() };
+                let mut lanes = vec![vec![[0.0; N_CHANNELS]; len]; 3];
+                let mut single = lanes.clone();
+                let mut scale = lanes.clone();
+                let add = |a: usize, sums: &[Coef; TENSOR_LANES]| {
+                    for (j, sum) in sums.iter().enumerate() {
+                        for c in 0..N_CHANNELS {
+                            lanes[target[j]][a][c] += sum[c];
+                        }
+                    }
+                };
+                if singular {
+                    let inputs = std::array::from_fn(|j| &mh[j][..]);
+                    m2l_harmonic_lanes_to_order(&table, q, &t4, inputs, add);
+                } else {
+                    let inputs = std::array::from_fn(|j| &m[j][..]);
+                    m2l_lanes_to_order(&table, q, &t4, inputs, add);
+                }
+                for j in 0..TENSOR_LANES {
+                    let t = tensor(j);
+                    let t_abs: Vec<f64> = t.iter().map(|v| v.abs()).collect();
+                    let m_abs = abs_coefs(if singular { &mh[j] } else { &m[j] });
+                    if singular {
+                        m2l_harmonic_to_order(&table, q, &t, &mh[j], &mut single[target[j]]);
+                        m2l_harmonic_to_order(&table, q, &t_abs, &m_abs, &mut scale[target[j]]);
+                    } else {
+                        m2l_to_order(&table, q, &t, &m[j], &mut single[target[j]]);
+                        m2l_to_order(&table, q, &t_abs, &m_abs, &mut scale[target[j]]);
+                    }
+                }
+                // Each sum has at most n = C(p + 3, 3) terms, and a sum of n terms in any order
+                // errs by at most (n − 1)·EPS·Σ|terms| (to first order), so two orders differ by
+                // at most twice that.
+                let bound = 2.0 * table.len() as f64 * EPS;
+                for (k, ((a, b), s)) in lanes
+                    .iter()
+                    .flatten()
+                    .zip(single.iter().flatten())
+                    .zip(scale.iter().flatten())
+                    .enumerate()
+                {
+                    for c in 0..N_CHANNELS {
+                        let err = (a[c] - b[c]).abs();
+                        assert!(
+                            err <= bound * s[c],
+                            "p={p} q={q} singular={singular} entry {k} channel {c}: {err:e}"
+                        );
+                    }
+                }
             }
         }
     }

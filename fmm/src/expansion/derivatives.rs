@@ -117,6 +117,93 @@ pub fn scaled_derivative_tensor_to_order_into<K: Kernel>(
     }
 }
 
+#[inline(always)]
+fn lanes(f: impl Fn(usize) -> f64) -> [f64; TENSOR_LANES] {
+    [f(0), f(1), f(2), f(3)]
+}
+
+/// Number of tensors [`scaled_derivative_tensors_to_order_into`] builds at once.
+pub const TENSOR_LANES: usize = 4;
+
+/// Scratch space for [`scaled_derivative_tensors_to_order_into`]: two stages of lane-interleaved
+/// coefficients, and the lanes' d_n.
+#[derive(Clone, Debug, Default)]
+pub struct TensorLanesScratch {
+    upper: Vec<[f64; TENSOR_LANES]>,
+    lower: Vec<[f64; TENSOR_LANES]>,
+    radial: Vec<[f64; TENSOR_LANES]>,
+    one: Vec<f64>,
+}
+
+/// [`scaled_derivative_tensor_to_order_into`] for [`TENSOR_LANES`] offsets at once, all of the same
+/// `order`: entry k of `out` (length ≥ n_coefficients(`order`)) holds lane j's T\[k\] for the offset
+/// `r[j]`. Each run of the recurrence then costs its loop overhead once for four tensors, and its
+/// arithmetic runs four lanes wide; every lane's values are bitwise those of a single call (the
+/// same operations).
+pub fn scaled_derivative_tensors_to_order_into<K: Kernel>(
+    kernel: &K,
+    table: &MultiIndexTable,
+    order: usize,
+    r: [[f64; 3]; TENSOR_LANES],
+    length: f64,
+    scratch: &mut TensorLanesScratch,
+    out: &mut [[f64; TENSOR_LANES]],
+) {
+    debug_assert!(order <= table.order());
+    let p = order.min(table.order());
+    let n = n_coefficients(p);
+    let mut unit = [[0.0; TENSOR_LANES]; 3];
+    let mut dist = [0.0; TENSOR_LANES];
+    scratch.radial.resize(p + 1, [0.0; TENSOR_LANES]);
+    scratch.one.resize(p + 1, 0.0);
+    for (lane, x) in r.iter().enumerate() {
+        let r2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+        dist[lane] = r2.sqrt();
+        for d in 0..3 {
+            unit[d][lane] = x[d] / dist[lane];
+        }
+        kernel.scaled_radial_derivatives(r2, &mut scratch.one);
+        for (v, &d) in scratch.radial.iter_mut().zip(&scratch.one) {
+            v[lane] = d;
+        }
+    }
+    scratch.upper.resize(n, [0.0; TENSOR_LANES]);
+    scratch.lower.resize(n, [0.0; TENSOR_LANES]);
+    // As in the single version: level n + 1 in `upper`, level n built into `lower`.
+    scratch.upper[0] = scratch.radial[p];
+    let km1 = table.km1();
+    for level in (0..p).rev() {
+        let len = n_coefficients(p - level);
+        let next = &scratch.upper[..n];
+        let dest = &mut scratch.lower[..len];
+        dest[0] = scratch.radial[level];
+        for run in table.runs(p - level) {
+            let (start, n_run) = (run.start as usize, run.len as usize);
+            let (j1, j2, ui) = (run.j1 as usize, run.j2 as usize, unit[run.dir as usize]);
+            let dest = &mut dest[start..start + n_run];
+            let from1 = &next[j1..j1 + n_run];
+            let from2 = &next[j2..j2 + n_run];
+            let coef = &km1[start..start + n_run];
+            for ((v, f1), (f2, &c)) in dest.iter_mut().zip(from1).zip(from2.iter().zip(coef)) {
+                *v = lanes(|l| mul_add(c, f2[l], ui[l] * f1[l]));
+            }
+        }
+        std::mem::swap(&mut scratch.upper, &mut scratch.lower);
+    }
+    // The last level is in `upper`: Â_0[k] (ℓ/r)^(|k|+1) / ℓ, degree by degree.
+    let ratio: [f64; TENSOR_LANES] = lanes(|l| length / dist[l]);
+    let mut factor = lanes(|l| ratio[l] / length);
+    let mut start = 0;
+    for degree in 0..=p {
+        let end = n_coefficients(degree);
+        for (v, a) in out[start..end].iter_mut().zip(&scratch.upper[start..end]) {
+            *v = lanes(|l| a[l] * factor[l]);
+        }
+        factor = lanes(|l| factor[l] * ratio[l]);
+        start = end;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -167,6 +254,42 @@ mod tests {
                 // of the largest term at |k| = 8 (|term| ≲ 1e3 · |value| here).
                 assert!((out[i] - hs).abs() <= 1e-11 * hs.abs().max(1.0), "singular k={k:?}");
                 assert!((out_g[i] - hg).abs() <= 1e-11 * hg.abs().max(1.0), "gaussian k={k:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn lane_tensors_are_bitwise_the_single_tensors() {
+        let table = MultiIndexTable::new(9);
+        let g = Gaussian::new(0.6).expect("valid sigma");
+        let r = [
+            [0.7, -0.4, 1.1],
+            [3.0, 0.2, -0.1],
+            [-0.05, 0.01, 0.02],
+            [40.0, -25.0, 9.0],
+        ];
+        let mut single = TensorScratch::default();
+        let mut lanes = TensorLanesScratch::default();
+        let mut one = vec![0.0; table.len()];
+        let mut four = vec![[0.0; TENSOR_LANES]; table.len()];
+        for order in [0usize, 1, 5, 9] {
+            let n = n_coefficients(order);
+            scaled_derivative_tensors_to_order_into(&Singular, &table, order, r, 0.5, &mut lanes, &mut four);
+            for (lane, &x) in r.iter().enumerate() {
+                scaled_derivative_tensor_to_order_into(&Singular, &table, order, x, 0.5, &mut single, &mut one);
+                // The same operations in the same order: equal to the bit.
+                assert!(
+                    (0..n).all(|k| four[k][lane].to_bits() == one[k].to_bits()),
+                    "singular {order} {lane}"
+                );
+            }
+            scaled_derivative_tensors_to_order_into(&g, &table, order, r, 0.5, &mut lanes, &mut four);
+            for (lane, &x) in r.iter().enumerate() {
+                scaled_derivative_tensor_to_order_into(&g, &table, order, x, 0.5, &mut single, &mut one);
+                assert!(
+                    (0..n).all(|k| four[k][lane].to_bits() == one[k].to_bits()),
+                    "gaussian {order} {lane}"
+                );
             }
         }
     }

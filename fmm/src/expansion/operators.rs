@@ -5,6 +5,7 @@
 //! ([`m2l_to_order`]); M2M and L2L are exact re-expansions of the
 //! truncated series (binomial shifts), so they are exact to round-off.
 
+use super::derivatives::TENSOR_LANES;
 use super::multi_index::{MultiIndexTable, NONE, n_coefficients};
 use super::{Coef, N_CHANNELS};
 
@@ -90,6 +91,28 @@ pub fn m2l_to_order(table: &MultiIndexTable, order: usize, t: &[f64], m: &[Coef]
     }
 }
 
+/// [`m2l_to_order`] for [`TENSOR_LANES`] pairs of one `order` at once: lane j translates `m[j]`
+/// with lane j of the lane-interleaved tensor `t`
+/// ([`scaled_derivative_tensors_to_order_into`](super::derivatives::scaled_derivative_tensors_to_order_into)),
+/// and `add(a, sums)` receives the four lanes' L̃\[a\] contributions, in increasing a. The lanes
+/// share the index lists, so the loop overhead and the index loads are paid once for four pairs,
+/// and their four accumulators keep the multiply-add units busy without partial sums. Several
+/// lanes may belong to one target cell: `add` applies them in lane order.
+#[inline]
+pub fn m2l_lanes_to_order(
+    table: &MultiIndexTable,
+    order: usize,
+    t: &[[f64; TENSOR_LANES]],
+    m: [&[Coef]; TENSOR_LANES],
+    mut add: impl FnMut(usize, &[Coef; TENSOR_LANES]),
+) {
+    let order = order.min(table.order());
+    for a in 0..n_coefficients(order) {
+        let keep = n_coefficients(order - table.degree(a));
+        add(a, &dot_gather_lanes(t, &table.sums(a)[..keep], m));
+    }
+}
+
 /// Folds the multipole `m` onto the harmonic coefficients (k_x ≤ 1), for M2L with a harmonic
 /// kernel (∇²G = 0 away from 0, the singular kernel): there
 /// ∂^(k) G = −∂^(k − 2e_x + 2e_y) G − ∂^(k − 2e_x + 2e_z) G for k_x ≥ 2, so each M̃_k with
@@ -127,6 +150,25 @@ pub fn m2l_harmonic_to_order(table: &MultiIndexTable, order: usize, t: &[f64], m
             for c in 0..N_CHANNELS {
                 lh[a][c] += acc[c];
             }
+        }
+    }
+}
+
+/// [`m2l_harmonic_to_order`] for [`TENSOR_LANES`] pairs of one `order` at once (see
+/// [`m2l_lanes_to_order`]): `add(a, sums)` receives the four lanes' L̃'\[a\] contributions.
+#[inline]
+pub fn m2l_harmonic_lanes_to_order(
+    table: &MultiIndexTable,
+    order: usize,
+    t: &[[f64; TENSOR_LANES]],
+    mh: [&[Coef]; TENSOR_LANES],
+    mut add: impl FnMut(usize, &[Coef; TENSOR_LANES]),
+) {
+    let order = order.min(table.order());
+    for degree in 0..=order {
+        let keep = (order - degree + 1).pow(2);
+        for a in degree * degree..(degree + 1) * (degree + 1) {
+            add(a, &dot_gather_lanes(t, &table.harmonic_sums(a)[..keep], mh));
         }
     }
 }
@@ -209,7 +251,24 @@ fn contract(table: &MultiIndexTable, a: usize, l: &[Coef], mono: &[f64]) -> Coef
 const PARTIAL_SUMS: usize = 4;
 
 /// Σ_b t[idx\[b\]] · m\[b\] over the channels (scalar gathered, coefficient contiguous).
-#[inline]
+/// Σ_j t\[idx\[j\]\]\[lane\] · m\[lane\]\[j\] for each lane (the four channels at once).
+#[inline(always)]
+fn dot_gather_lanes(t: &[[f64; TENSOR_LANES]], idx: &[u32], m: [&[Coef]; TENSOR_LANES]) -> [Coef; TENSOR_LANES] {
+    let n = idx.len();
+    let m: [&[Coef]; TENSOR_LANES] = std::array::from_fn(|l| &m[l][..n]);
+    let mut acc = [[0.0; N_CHANNELS]; TENSOR_LANES];
+    for (j, &i) in idx.iter().enumerate() {
+        let tv = t[i as usize];
+        for lane in 0..TENSOR_LANES {
+            for c in 0..N_CHANNELS {
+                acc[lane][c] = tv[lane].mul_add(m[lane][j][c], acc[lane][c]);
+            }
+        }
+    }
+    acc
+}
+
+#[inline(always)]
 fn dot_gather(t: &[f64], idx: &[u32], m: &[Coef]) -> Coef {
     let mut acc = [[0.0; N_CHANNELS]; PARTIAL_SUMS];
     let n = idx.len().min(m.len());
