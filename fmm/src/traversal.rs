@@ -38,8 +38,13 @@
 //! outside what they own, so no locks are needed and results do not depend on the thread count.
 
 use crate::direct::{PairMode, PointField, SourceSoa, p2p};
-use crate::expansion::derivatives::{TENSOR_LANES, TensorLanesScratch, scaled_derivative_tensors_to_order_into};
-use crate::expansion::operators::{m2l_harmonic_lanes_to_order, m2l_lanes_to_order};
+use crate::expansion::derivatives::{
+    TENSOR_LANES, TensorLanesScratch, TensorScratch, scaled_derivative_tensor_to_order_into,
+    scaled_derivative_tensors_to_order_into,
+};
+use crate::expansion::operators::{
+    m2l_harmonic_lanes_to_order, m2l_harmonic_to_order, m2l_lanes_to_order, m2l_to_order,
+};
 use crate::expansion::{Coef, MultiIndexTable, N_CHANNELS};
 use crate::kernel::{Kernel, Singular};
 use crate::tree::Octree;
@@ -152,6 +157,9 @@ pub(crate) struct PendingM2l {
     /// The tensors of one group, lane-interleaved.
     tensors: Vec<[f64; TENSOR_LANES]>,
     scratch: TensorLanesScratch,
+    /// One pair's tensor, for the groups left partly filled.
+    tensor: Vec<f64>,
+    single: TensorScratch,
 }
 
 impl PendingM2l {
@@ -161,6 +169,8 @@ impl PendingM2l {
             groups: vec![Vec::with_capacity(TENSOR_LANES); 2 * (order + 1)],
             tensors: vec![[0.0; TENSOR_LANES]; n],
             scratch: TensorLanesScratch::default(),
+            tensor: vec![0.0; n],
+            single: TensorScratch::default(),
         }
     }
 }
@@ -218,14 +228,23 @@ impl<K: Kernel> Scene<'_, K> {
     }
 
     /// Builds the tensors of the pairs of one group and adds their M2L, in the order the pairs were
-    /// found. A group of fewer than [`TENSOR_LANES`] pairs (only when a task's traversal ends) fills
-    /// the other lanes with its first pair and drops their sums.
+    /// found. A group of fewer than [`TENSOR_LANES`] pairs (only when a task's traversal ends) is
+    /// translated pair by pair instead: empty lanes would cost as much as full ones, and a task
+    /// with few translations per order (a thin cloud at high order) has many such groups.
     fn translate(&self, group: usize, out: &mut TaskOutput<'_>) {
         let (singular, order) = (group > self.table.order(), group % (self.table.order() + 1));
+        if out.pending.groups[group].len() < TENSOR_LANES {
+            let mut pairs = std::mem::take(&mut out.pending.groups[group]);
+            for &(la, lb, d) in &pairs {
+                self.translate_one(singular, order, la as usize, lb as usize, d, out);
+            }
+            pairs.clear();
+            out.pending.groups[group] = pairs;
+            return;
+        }
         let pending = &mut out.pending;
         let pairs = &pending.groups[group];
-        let lane_pair = |j: usize| *pairs.get(j).unwrap_or(&pairs[0]);
-        let r = std::array::from_fn(|j| lane_pair(j).2);
+        let r = std::array::from_fn(|j| pairs[j].2);
         let t = &mut pending.tensors;
         if singular {
             scaled_derivative_tensors_to_order_into(
@@ -248,9 +267,8 @@ impl<K: Kernel> Scene<'_, K> {
                 t,
             );
         }
-        let used = pairs.len();
-        let targets: [usize; TENSOR_LANES] = std::array::from_fn(|j| lane_pair(j).0 as usize);
-        let sources: [usize; TENSOR_LANES] = std::array::from_fn(|j| lane_pair(j).1 as usize);
+        let targets: [usize; TENSOR_LANES] = std::array::from_fn(|j| pairs[j].0 as usize);
+        let sources: [usize; TENSOR_LANES] = std::array::from_fn(|j| pairs[j].1 as usize);
         match self.harmonic_multipoles {
             Some(folded) if singular => {
                 let nh = self.table.harmonic_len();
@@ -258,7 +276,7 @@ impl<K: Kernel> Scene<'_, K> {
                 let offsets = targets.map(|la| out.harmonic.offset(la, nh));
                 let pool = &mut out.harmonic.pool;
                 m2l_harmonic_lanes_to_order(self.table, order, t, mh, |a, sums| {
-                    for (&offset, sum) in offsets[..used].iter().zip(sums) {
+                    for (&offset, sum) in offsets.iter().zip(sums) {
                         let l = &mut pool[offset + a];
                         for c in 0..N_CHANNELS {
                             l[c] += sum[c];
@@ -271,19 +289,70 @@ impl<K: Kernel> Scene<'_, K> {
                 let m = sources.map(|b| &self.multipoles[b * n..(b + 1) * n]);
                 let locals = &mut *out.locals;
                 m2l_lanes_to_order(self.table, order, t, m, |a, sums| {
-                    for (&la, sum) in targets[..used].iter().zip(sums) {
+                    for (&la, sum) in targets.iter().zip(sums) {
                         let l = &mut locals[la * n + a];
                         for c in 0..N_CHANNELS {
                             l[c] += sum[c];
                         }
                     }
                 });
-                for &la in &targets[..used] {
+                for &la in &targets {
                     out.has_local[la] = true;
                 }
             }
         }
         pending.groups[group].clear();
+    }
+
+    /// One pair's tensor and M2L (see [`Scene::translate`]).
+    fn translate_one(&self, singular: bool, order: usize, la: usize, lb: usize, d: [f64; 3], out: &mut TaskOutput<'_>) {
+        let pending = &mut out.pending;
+        let tensor = &mut pending.tensor;
+        if singular {
+            scaled_derivative_tensor_to_order_into(
+                &Singular,
+                self.table,
+                order,
+                d,
+                self.length,
+                &mut pending.single,
+                tensor,
+            );
+        } else {
+            scaled_derivative_tensor_to_order_into(
+                self.kernel,
+                self.table,
+                order,
+                d,
+                self.length,
+                &mut pending.single,
+                tensor,
+            );
+        }
+        match self.harmonic_multipoles {
+            Some(folded) if singular => {
+                let nh = self.table.harmonic_len();
+                let offset = out.harmonic.offset(la, nh);
+                m2l_harmonic_to_order(
+                    self.table,
+                    order,
+                    tensor,
+                    &folded[lb * nh..(lb + 1) * nh],
+                    &mut out.harmonic.pool[offset..offset + nh],
+                );
+            }
+            _ => {
+                let n = self.table.len();
+                m2l_to_order(
+                    self.table,
+                    order,
+                    tensor,
+                    &self.multipoles[lb * n..(lb + 1) * n],
+                    &mut out.locals[la * n..(la + 1) * n],
+                );
+                out.has_local[la] = true;
+            }
+        }
     }
 
     /// Does the near field of every target leaf of the task: all its source leaves in one pass per
