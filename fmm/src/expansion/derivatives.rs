@@ -64,62 +64,14 @@ pub fn scaled_derivative_tensor_to_order_into<K: Kernel>(
 ) {
     debug_assert!(order <= table.order());
     let p = order.min(table.order());
-    let n = n_coefficients(p);
     let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
     let dist = r2.sqrt();
     let unit = [r[0] / dist, r[1] / dist, r[2] / dist];
     scratch.radial.resize(p + 1, 0.0);
     kernel.scaled_radial_derivatives(r2, &mut scratch.radial);
-    scratch.upper.resize(n, 0.0);
-    scratch.lower.resize(n, 0.0);
-    // Level n + 1 lives in `upper` (|k| ≤ p − n − 1); level n is built into `lower`, or into `out`
-    // for the last level, and the buffers are swapped.
-    scratch.upper[0] = scratch.radial[p];
-    for level in (0..p).rev() {
-        let len = n_coefficients(p - level);
-        let dest: &mut [f64] = if level == 0 {
-            &mut out[..len]
-        } else {
-            &mut scratch.lower[..len]
-        };
-        let next = &scratch.upper[..n];
-        dest[0] = scratch.radial[level];
-        let km1 = table.km1();
-        for r in table.runs(p - level) {
-            let (start, n_run) = (r.start as usize, r.len as usize);
-            let (j1, j2, ui) = (r.j1 as usize, r.j2 as usize, unit[r.dir as usize]);
-            let out = &mut dest[start..start + n_run];
-            let from1 = &next[j1..j1 + n_run];
-            let from2 = &next[j2..j2 + n_run];
-            let coef = &km1[start..start + n_run];
-            for ((v, &f1), (&f2, &c)) in out.iter_mut().zip(from1).zip(from2.iter().zip(coef)) {
-                *v = mul_add(c, f2, ui * f1);
-            }
-        }
-        if level > 0 {
-            std::mem::swap(&mut scratch.upper, &mut scratch.lower);
-        }
-    }
-    if p == 0 {
-        out[0] = scratch.radial[0];
-    }
-    // Â_0[k] → ℓ^|k| ∂^k G = Â_0[k] (ℓ/r)^(|k|+1) / ℓ, degree by degree.
-    let ratio = length / dist;
-    let mut factor = ratio / length;
-    let mut start = 0;
-    for degree in 0..=p {
-        let end = n_coefficients(degree);
-        for v in &mut out[start..end] {
-            *v *= factor;
-        }
-        factor *= ratio;
-        start = end;
-    }
-}
-
-#[inline(always)]
-fn lanes(f: impl Fn(usize) -> f64) -> [f64; TENSOR_LANES] {
-    [f(0), f(1), f(2), f(3)]
+    let s = scratch;
+    recurrence(table, p, unit, &s.radial, &mut s.upper, &mut s.lower);
+    to_length_units(p, &s.upper, length / dist, length, out);
 }
 
 /// Number of tensors [`scaled_derivative_tensors_to_order_into`] builds at once.
@@ -151,32 +103,92 @@ pub fn scaled_derivative_tensors_to_order_into<K: Kernel>(
 ) {
     debug_assert!(order <= table.order());
     let p = order.min(table.order());
-    let n = n_coefficients(p);
     let mut unit = [[0.0; TENSOR_LANES]; 3];
-    let mut dist = [0.0; TENSOR_LANES];
+    let mut ratio = [0.0; TENSOR_LANES];
     scratch.radial.resize(p + 1, [0.0; TENSOR_LANES]);
     scratch.one.resize(p + 1, 0.0);
     for (lane, x) in r.iter().enumerate() {
         let r2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
-        dist[lane] = r2.sqrt();
+        let dist = r2.sqrt();
+        ratio[lane] = length / dist;
         for d in 0..3 {
-            unit[d][lane] = x[d] / dist[lane];
+            unit[d][lane] = x[d] / dist;
         }
         kernel.scaled_radial_derivatives(r2, &mut scratch.one);
         for (v, &d) in scratch.radial.iter_mut().zip(&scratch.one) {
             v[lane] = d;
         }
     }
-    scratch.upper.resize(n, [0.0; TENSOR_LANES]);
-    scratch.lower.resize(n, [0.0; TENSOR_LANES]);
-    // As in the single version: level n + 1 in `upper`, level n built into `lower`.
-    scratch.upper[0] = scratch.radial[p];
+    let s = scratch;
+    recurrence(table, p, unit, &s.radial, &mut s.upper, &mut s.lower);
+    to_length_units(p, &s.upper, ratio, [length; TENSOR_LANES], out);
+}
+
+/// The value type of the recurrence: one tensor's (f64) or four tensors' lanes.
+trait Lane: Copy + Default {
+    /// c·f2 + u·f1, the product c·f2 fused into the sum.
+    fn step(c: f64, f2: Self, u: Self, f1: Self) -> Self;
+    fn mul(self, other: Self) -> Self;
+    fn div(self, other: Self) -> Self;
+}
+
+impl Lane for f64 {
+    #[inline(always)]
+    fn step(c: f64, f2: f64, u: f64, f1: f64) -> f64 {
+        mul_add(c, f2, u * f1)
+    }
+    #[inline(always)]
+    fn mul(self, other: f64) -> f64 {
+        self * other
+    }
+    #[inline(always)]
+    fn div(self, other: f64) -> f64 {
+        self / other
+    }
+}
+
+impl Lane for [f64; TENSOR_LANES] {
+    #[inline(always)]
+    fn step(c: f64, f2: Self, u: Self, f1: Self) -> Self {
+        lanes(|l| mul_add(c, f2[l], u[l] * f1[l]))
+    }
+    #[inline(always)]
+    fn mul(self, other: Self) -> Self {
+        lanes(|l| self[l] * other[l])
+    }
+    #[inline(always)]
+    fn div(self, other: Self) -> Self {
+        lanes(|l| self[l] / other[l])
+    }
+}
+
+#[inline(always)]
+fn lanes(f: impl Fn(usize) -> f64) -> [f64; TENSOR_LANES] {
+    [f(0), f(1), f(2), f(3)]
+}
+
+/// The recurrence of the module doc from d_0..=d_p (`radial`) and the unit vector: Â_0\[k\] for
+/// |k| ≤ p ends in `upper`. Level n + 1 lives in `upper` (|k| ≤ p − n − 1), level n is built into
+/// `lower`, and the buffers are swapped.
+#[inline(always)]
+fn recurrence<L: Lane>(
+    table: &MultiIndexTable,
+    p: usize,
+    unit: [L; 3],
+    radial: &[L],
+    upper: &mut Vec<L>,
+    lower: &mut Vec<L>,
+) {
+    let n = n_coefficients(p);
+    upper.resize(n, L::default());
+    lower.resize(n, L::default());
+    upper[0] = radial[p];
     let km1 = table.km1();
     for level in (0..p).rev() {
         let len = n_coefficients(p - level);
-        let next = &scratch.upper[..n];
-        let dest = &mut scratch.lower[..len];
-        dest[0] = scratch.radial[level];
+        let next = &upper[..n];
+        let dest = &mut lower[..len];
+        dest[0] = radial[level];
         for run in table.runs(p - level) {
             let (start, n_run) = (run.start as usize, run.len as usize);
             let (j1, j2, ui) = (run.j1 as usize, run.j2 as usize, unit[run.dir as usize]);
@@ -184,22 +196,25 @@ pub fn scaled_derivative_tensors_to_order_into<K: Kernel>(
             let from1 = &next[j1..j1 + n_run];
             let from2 = &next[j2..j2 + n_run];
             let coef = &km1[start..start + n_run];
-            for ((v, f1), (f2, &c)) in dest.iter_mut().zip(from1).zip(from2.iter().zip(coef)) {
-                *v = lanes(|l| mul_add(c, f2[l], ui[l] * f1[l]));
+            for ((v, &f1), (&f2, &c)) in dest.iter_mut().zip(from1).zip(from2.iter().zip(coef)) {
+                *v = L::step(c, f2, ui, f1);
             }
         }
-        std::mem::swap(&mut scratch.upper, &mut scratch.lower);
+        std::mem::swap(upper, lower);
     }
-    // The last level is in `upper`: Â_0[k] (ℓ/r)^(|k|+1) / ℓ, degree by degree.
-    let ratio: [f64; TENSOR_LANES] = lanes(|l| length / dist[l]);
-    let mut factor = lanes(|l| ratio[l] / length);
+}
+
+/// Â_0\[k\] → T\[k\] = ℓ^|k| ∂^k G = Â_0\[k\] (ℓ/r)^(|k|+1) / ℓ, degree by degree, with `ratio` = ℓ/r.
+#[inline(always)]
+fn to_length_units<L: Lane>(p: usize, top: &[L], ratio: L, length: L, out: &mut [L]) {
+    let mut factor = ratio.div(length);
     let mut start = 0;
     for degree in 0..=p {
         let end = n_coefficients(degree);
-        for (v, a) in out[start..end].iter_mut().zip(&scratch.upper[start..end]) {
-            *v = lanes(|l| a[l] * factor[l]);
+        for (v, &a) in out[start..end].iter_mut().zip(&top[start..end]) {
+            *v = a.mul(factor);
         }
-        factor = lanes(|l| factor[l] * ratio[l]);
+        factor = factor.mul(ratio);
         start = end;
     }
 }
