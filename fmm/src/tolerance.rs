@@ -1072,11 +1072,15 @@ fn measure_unit_costs<K: Kernel>(kernel: &K, sources: &Sources<'_>, output: Outp
     let p = 8;
     let table = MultiIndexTable::new(p);
     let n = table.len();
-    let m: Vec<Coef> = (0..n).map(|i| [1.0 / (i + 1) as f64; 4]).collect();
-    let mut l: Vec<Coef> = vec![[0.0; 4]; n];
+    // As the traversal translates: four pairs of one order per call (`traversal::PendingM2l`),
+    // each lane with its own multipole and local, drawn from more cells than the caches hold (the
+    // traversal's cells come from all over the tree; in a hot loop on one cell the four-lane M2L
+    // runs twice as fast as it does there).
+    let pool = 256;
+    let m: Vec<Coef> = (0..pool * n).map(|i| [1.0 / (i % n + 1) as f64; 4]).collect();
+    let mut l: Vec<Coef> = vec![[0.0; 4]; pool * n];
     let mut tensors = vec![[0.0; TENSOR_LANES]; n];
     let mut scratch = TensorLanesScratch::default();
-    // As the traversal translates: four pairs of one order per call (`traversal::PendingM2l`).
     let reps = 64;
     let t_tensor = best(&mut || {
         for i in 0..reps / TENSOR_LANES {
@@ -1084,11 +1088,16 @@ fn measure_unit_costs<K: Kernel>(kernel: &K, sources: &Sources<'_>, output: Outp
             scaled_derivative_tensors_to_order_into(kernel, &table, p, d, 1.0, &mut scratch, &mut tensors);
         }
     });
+    // Cells visited in a scattered order (a stride prime to the pool).
+    let cell = |k: usize| (k * 97) % pool;
     let t_m2l = best(&mut || {
-        for _ in 0..reps / TENSOR_LANES {
-            m2l_lanes_to_order(&table, p, &tensors, [&m[..]; TENSOR_LANES], |a, sums| {
-                for sum in sums {
-                    for (c, s) in l[a].iter_mut().zip(sum) {
+        for i in 0..reps / TENSOR_LANES {
+            let source: [usize; TENSOR_LANES] = std::array::from_fn(|j| cell(TENSOR_LANES * i + j));
+            let target = source.map(|b| (b + pool / 2) % pool);
+            let inputs = source.map(|b| &m[b * n..(b + 1) * n]);
+            m2l_lanes_to_order(&table, p, &tensors, inputs, |a, sums| {
+                for (&t, sum) in target.iter().zip(sums) {
+                    for (c, s) in l[t * n + a].iter_mut().zip(sum) {
                         *c += s;
                     }
                 }
