@@ -1,8 +1,9 @@
 //! Short-range pair sums (`vortex_fmm::pairs`): the Gaussian PSE exchange over a uniform cloud of
 //! N = 1e5 with σ = h (the mean spacing) and cutoff 5σ, by `pair_sum` without images and with
 //! five-fold rotational images, and by the antisymmetric `pair_exchange`; and the neighbour search
-//! alone (`pair_sum_count`, a trivial pair function). Throughput is the number of pair-function
-//! evaluations (pairs within the cutoff) per second.
+//! alone (`pair_sum_count`, a trivial pair function); the `_weighted` rows take the Gaussian as a
+//! batched [`GaussianWeight`] instead of calling `exp` in the pair function. Throughput is the
+//! number of pair-function evaluations (pairs within the cutoff) per second.
 
 // criterion_group! and criterion_main! generate undocumented functions.
 #![allow(missing_docs)]
@@ -10,7 +11,7 @@
 use std::f64::consts::TAU;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use vortex_fmm::pairs::{Symmetry, pair_exchange, pair_sum};
+use vortex_fmm::pairs::{GaussianWeight, Symmetry, pair_exchange, pair_exchange_weighted, pair_sum, pair_sum_weighted};
 use vortex_fmm::testing::{Distribution, cloud};
 use vortex_fmm::{Images, Par, Transform, Vec3};
 
@@ -53,6 +54,15 @@ fn pairs(c: &mut Criterion) {
             b.iter(|| pair_sum(x, x, images, cutoff, par, term).map(|v| v.len()))
         });
     }
+    let core = GaussianWeight::core(sigma).expect("valid core size");
+    let scale = 2.0 * NU / (sigma * sigma) * volume;
+    let weighted = |p: usize, q: usize, t: &Transform, _d: Vec3, _r2: f64, z: f64| {
+        (t.pseudovector(alpha[q]) - alpha[p]) * (scale * z)
+    };
+    group.throughput(Throughput::Elements(count_pairs(x, &none, cutoff)));
+    group.bench_function(BenchmarkId::new("pair_sum_weighted", "none/rayon"), |b| {
+        b.iter(|| pair_sum_weighted(x, x, &none, cutoff, Par::Rayon, &core, weighted).map(|v| v.len()))
+    });
     // The neighbour search alone: the pairs of "none" with a trivial pair function.
     group.throughput(Throughput::Elements(count_pairs(x, &none, cutoff)));
     group.bench_function(BenchmarkId::new("pair_sum_count", "none/seq"), |b| {
@@ -63,6 +73,14 @@ fn pairs(c: &mut Criterion) {
     group.throughput(Throughput::Elements((count_pairs(x, &none, cutoff) - N as u64) / 2));
     group.bench_function(BenchmarkId::new("pair_exchange", "none/rayon"), |b| {
         b.iter(|| pair_exchange(x, cutoff, Symmetry::Antisymmetric, Par::Rayon, exchange).map(|v| v.len()))
+    });
+    let exchange_weighted =
+        |p: usize, q: usize, d: Vec3, r2: f64, z: f64| weighted(p, q, &Transform::identity(), d, r2, z);
+    group.bench_function(BenchmarkId::new("pair_exchange_weighted", "none/rayon"), |b| {
+        b.iter(|| {
+            pair_exchange_weighted(x, cutoff, Symmetry::Antisymmetric, Par::Rayon, &core, exchange_weighted)
+                .map(|v| v.len())
+        })
     });
     group.finish();
 }

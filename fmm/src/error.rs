@@ -128,6 +128,15 @@ pub enum FmmError {
         /// The offending value.
         value: f64,
     },
+    /// The amplitude of a pair sum's radial weight ([`crate::pairs::GaussianWeight`]) is not finite.
+    #[error(
+        "invalid pair-weight amplitude {value}: it must be finite; for the Gaussian core ζ_σ use \
+         GaussianWeight::core(σ), whose amplitude (2π)^(-3/2) σ^(-3) overflows below σ ≈ 1e-103"
+    )]
+    InvalidWeightAmplitude {
+        /// The offending value.
+        value: f64,
+    },
     /// A kernel name that is not one of the built-in kernels ([`crate::dynamic::KERNEL_NAMES`]).
     #[error("unknown kernel {name:?}: choose one of singular, gaussian, rosenhead-moore, winckelmans-leonard")]
     UnknownKernel {

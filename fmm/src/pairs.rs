@@ -25,6 +25,13 @@
 //! Every bound on the search carries an allowance for rounding, so the result is exactly that of
 //! a brute-force loop making the same comparison r² < c² (tested).
 //!
+//! # Radial weights
+//! The users' pair functions share a radial factor, the Gaussian core ζ_σ(r). Called per pair
+//! inside a closure, its exponential runs through scalar `libm` code, about 40 % of a PSE sum's
+//! time. The `_weighted` variants take that factor as a [`PairWeight`], evaluated for all the
+//! pairs of one target at once, so that its arithmetic vectorises across pairs
+//! ([`GaussianWeight`]: a branch-free exponential within 2 ulp), and hand each pair its weight.
+//!
 //! Image copies are searched only where they can matter: a copy whose transformed bounding box is
 //! farther than c from the targets' box is skipped whole, and of the others only the copied points
 //! within c of the targets' box (per axis) are binned.
@@ -49,6 +56,7 @@ use rayon::slice::ParallelSliceMut;
 use crate::error::{FmmError, Quantity};
 use crate::geom::{Aabb, Vec3};
 use crate::images::{Images, Transform};
+use crate::kernel::special::{EXP_NEG_MAX, exp_neg};
 use crate::params::Par;
 use crate::sources::check_vectors;
 
@@ -60,6 +68,74 @@ pub enum Symmetry {
     /// out\[j\] −= v: the pair function is antisymmetric, f(j, i) = −f(i, j) (PSE exchange), so
     /// Σ_i out\[i\] vanishes to round-off (conservation of Σα in the PSE).
     Antisymmetric,
+}
+
+/// A radial weight w(r²) shared by the pairs of a sum, evaluated for a batch of pairs at once so
+/// that its arithmetic can vectorise across them (see the [module docs](self)).
+pub trait PairWeight: Sync {
+    /// Writes w(`r2[k]`) into `out[k]` for every k (`out.len() == r2.len()`).
+    fn weights(&self, r2: &[f64], out: &mut [f64]);
+}
+
+/// The Gaussian weight w(r²) = a·e^(−r²/(2σ²)) (a = (2π)^(−3/2) σ⁻³ gives the core ζ_σ of the
+/// PSE, DESIGN §5.3), by a branch-free exponential within 2 ulp of e^(−r²/(2σ²)); 0 where that
+/// would be subnormal (r > 37.6σ).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GaussianWeight {
+    amplitude: f64,
+    half_inv_sigma2: f64,
+}
+
+impl GaussianWeight {
+    /// The weight of standard deviation `sigma` and value `amplitude` at r = 0.
+    ///
+    /// # Errors
+    /// [`FmmError::InvalidCoreSize`] (index 0) unless σ is finite and > 0 with a finite 1/(2σ²);
+    /// [`FmmError::InvalidWeightAmplitude`] for a non-finite amplitude.
+    pub fn new(sigma: f64, amplitude: f64) -> Result<Self, FmmError> {
+        let half_inv_sigma2 = 0.5 / (sigma * sigma);
+        if !(sigma.is_finite() && sigma > 0.0 && half_inv_sigma2.is_finite()) {
+            return Err(FmmError::InvalidCoreSize { index: 0, value: sigma });
+        }
+        if !amplitude.is_finite() {
+            return Err(FmmError::InvalidWeightAmplitude { value: amplitude });
+        }
+        Ok(Self {
+            amplitude,
+            half_inv_sigma2,
+        })
+    }
+
+    /// The core ζ_σ(r) = (2π)^(−3/2) σ⁻³ e^(−r²/(2σ²)), whose integral over space is 1.
+    ///
+    /// # Errors
+    /// As [`GaussianWeight::new`].
+    pub fn core(sigma: f64) -> Result<Self, FmmError> {
+        Self::new(sigma, (std::f64::consts::TAU * sigma * sigma).powf(-1.5))
+    }
+
+    /// w(r²) for one pair (the same arithmetic as [`PairWeight::weights`]).
+    #[inline]
+    pub fn at(&self, r2: f64) -> f64 {
+        self.amplitude * exp_neg(r2 * self.half_inv_sigma2, EXP_NEG_MAX)
+    }
+}
+
+impl PairWeight for GaussianWeight {
+    fn weights(&self, r2: &[f64], out: &mut [f64]) {
+        for (w, &r2) in out.iter_mut().zip(r2) {
+            *w = self.at(r2);
+        }
+    }
+}
+
+/// The weight type of the unweighted sums, which pass no weight (`None`) to the shared search.
+struct Unweighted;
+
+impl PairWeight for Unweighted {
+    fn weights(&self, _r2: &[f64], out: &mut [f64]) {
+        out.fill(1.0);
+    }
 }
 
 /// Sums `f` over every pair of a target and a source copy closer than `cutoff`; returns one sum per
@@ -107,6 +183,70 @@ where
     T: Default + Clone + AddAssign + Send,
     F: Fn(usize, usize, &Transform, Vec3, f64) -> T + Sync,
 {
+    pair_sum_search(
+        targets,
+        sources,
+        images,
+        cutoff,
+        par,
+        None::<&Unweighted>,
+        |i, j, t, d, r2, _w| f(i, j, t, d, r2),
+    )
+}
+
+/// [`pair_sum`] with a radial weight: `out[i] = Σ f(i, j, T, d, r², w(r²))`, the weights of each
+/// target's pairs evaluated together by `weight` (see the [module docs](self)).
+///
+/// # Errors
+/// As [`pair_sum`].
+///
+/// # Example
+/// The smoothed vorticity ω_σ(x_i) = Σ_j ζ_σ(x_i − x_j) α_j V_j:
+/// ```
+/// use vortex_fmm::pairs::{GaussianWeight, pair_sum_weighted};
+/// use vortex_fmm::testing::{Distribution, cloud};
+/// use vortex_fmm::{Images, Par};
+///
+/// let c = cloud(Distribution::Uniform, 500, 1);
+/// let (sigma, volume) = (c.h(), c.volume / 500.0);
+/// let zeta = GaussianWeight::core(sigma)?;
+/// let omega = pair_sum_weighted(&c.positions, &c.positions, &Images::none(), 5.0 * sigma, Par::Rayon, &zeta,
+///     |_, j, t, _d, _r2, w| t.pseudovector(c.alpha[j]) * (volume * w))?;
+/// assert_eq!(omega.len(), 500);
+/// # Ok::<(), vortex_fmm::FmmError>(())
+/// ```
+pub fn pair_sum_weighted<T, W, F>(
+    targets: &[Vec3],
+    sources: &[Vec3],
+    images: &Images,
+    cutoff: f64,
+    par: Par,
+    weight: &W,
+    f: F,
+) -> Result<Vec<T>, FmmError>
+where
+    T: Default + Clone + AddAssign + Send,
+    W: PairWeight + ?Sized,
+    F: Fn(usize, usize, &Transform, Vec3, f64, f64) -> T + Sync,
+{
+    pair_sum_search(targets, sources, images, cutoff, par, Some(weight), f)
+}
+
+/// The search behind [`pair_sum`] and [`pair_sum_weighted`].
+fn pair_sum_search<T, W, F>(
+    targets: &[Vec3],
+    sources: &[Vec3],
+    images: &Images,
+    cutoff: f64,
+    par: Par,
+    weight: Option<&W>,
+    f: F,
+) -> Result<Vec<T>, FmmError>
+where
+    T: Default + Clone + AddAssign + Send,
+    W: PairWeight + ?Sized,
+    F: Fn(usize, usize, &Transform, Vec3, f64, f64) -> T + Sync,
+{
     check_vectors(targets, Quantity::TargetPosition)?;
     check_vectors(sources, Quantity::SourcePosition)?;
     let cutoff2 = check_cutoff(cutoff)?;
@@ -131,7 +271,7 @@ where
     };
     let mut sorted = vec![T::default(); targets.len()];
     let chunks = split_by_cells(&mut sorted, &target_cells.start);
-    let sum_cell = |(cell, out): (usize, &mut [T])| search.sum_cell(cell, out, &f);
+    let sum_cell = |(cell, out): (usize, &mut [T])| search.sum_cell(cell, out, weight, &f);
     match par {
         Par::Seq => chunks.into_iter().enumerate().for_each(sum_cell),
         Par::Rayon => chunks.into_par_iter().enumerate().for_each(sum_cell),
@@ -153,15 +293,17 @@ struct Search<'a> {
 impl Search<'_> {
     /// Writes the sums of the targets of `cell` (in cell order) into `out`: for each target, the
     /// copies that pass the cutoff test in the z windows of the nine rows around it, in row order.
-    fn sum_cell<T, F>(&self, cell: usize, out: &mut [T], f: &F)
+    fn sum_cell<T, W, F>(&self, cell: usize, out: &mut [T], weight: Option<&W>, f: &F)
     where
         T: AddAssign,
-        F: Fn(usize, usize, &Transform, Vec3, f64) -> T,
+        W: PairWeight + ?Sized,
+        F: Fn(usize, usize, &Transform, Vec3, f64, f64) -> T,
     {
         let key = self.target_cells.keys[cell];
         let runs = self.source_cells.neighbourhood(key);
         let ys = &self.copies.positions;
         let mut found = Vec::new();
+        let mut batch = Batch::default();
         let targets = &self.target_cells.order[self.target_cells.entries(cell..cell + 1)];
         for (slot, &i_target) in out.iter_mut().zip(targets) {
             let x = self.targets[i_target];
@@ -178,11 +320,59 @@ impl Search<'_> {
                     );
                 }
             }
-            for &e in &found {
-                let d = x - ys[e];
+            batch.for_each_pair(ys, &found, &x, weight, |k, d, r2, w| {
+                let e = found[k];
                 let t = &self.transforms[self.copies.image[e]];
-                *slot += f(i_target, self.copies.source[e], t, d, d.norm_squared());
+                *slot += f(i_target, self.copies.source[e], t, d, r2, w);
+            });
+        }
+    }
+}
+
+/// The points one point found within the cutoff, with their pairs' r² and weights.
+#[derive(Default)]
+struct Found {
+    idx: Vec<usize>,
+    batch: Batch,
+}
+
+/// The separations, squared distances and weights of the pairs of one point with the points it
+/// found, for a weighted sum.
+#[derive(Default)]
+struct Batch {
+    d: Vec<Vec3>,
+    r2: Vec<f64>,
+    w: Vec<f64>,
+}
+
+impl Batch {
+    /// Calls `g(k, d, r², w)` for the pair of `x` with each `points[found[k]]`, in order, with
+    /// d = x − y and r² = |d|² (the value the cutoff test compared). With a weight, the pairs' w(r²)
+    /// come from one call of [`PairWeight::weights`]; without one, w = 1 and nothing is stored.
+    #[inline(always)]
+    fn for_each_pair<W: PairWeight + ?Sized>(
+        &mut self,
+        points: &[Vec3],
+        found: &[usize],
+        x: &Vec3,
+        weight: Option<&W>,
+        mut g: impl FnMut(usize, Vec3, f64, f64),
+    ) {
+        let Some(weight) = weight else {
+            for (k, &e) in found.iter().enumerate() {
+                let d = x - points[e];
+                g(k, d, d.norm_squared(), 1.0);
             }
+            return;
+        };
+        self.d.clear();
+        self.d.extend(found.iter().map(|&e| x - points[e]));
+        self.r2.clear();
+        self.r2.extend(self.d.iter().map(|d| d.norm_squared()));
+        self.w.resize(found.len(), 0.0);
+        weight.weights(&self.r2, &mut self.w);
+        for (k, (d, (&r2, &w))) in self.d.iter().zip(self.r2.iter().zip(&self.w)).enumerate() {
+            g(k, *d, r2, w);
         }
     }
 }
@@ -233,6 +423,67 @@ where
     T: Default + Clone + AddAssign + SubAssign + Send,
     F: Fn(usize, usize, Vec3, f64) -> T + Sync,
 {
+    pair_exchange_search(
+        positions,
+        cutoff,
+        symmetry,
+        par,
+        None::<&Unweighted>,
+        |i, j, d, r2, _w| f(i, j, d, r2),
+    )
+}
+
+/// [`pair_exchange`] with a radial weight: v = f(i, j, d, r², w(r²)), the weights of each
+/// point's partners evaluated together by `weight` (see the [module docs](self)).
+///
+/// # Errors
+/// As [`pair_exchange`].
+///
+/// # Example
+/// ```
+/// use vortex_fmm::pairs::{GaussianWeight, Symmetry, pair_exchange_weighted};
+/// use vortex_fmm::{Par, Vec3};
+///
+/// let x = [Vec3::new(0.0, 0.0, 0.0), Vec3::new(0.5, 0.0, 0.0), Vec3::new(3.0, 0.0, 0.0)];
+/// let a = [1.0, 4.0, 9.0];
+/// let w = GaussianWeight::new(0.5, 1.0)?;
+/// let da = pair_exchange_weighted(&x, 1.0, Symmetry::Antisymmetric, Par::Seq, &w, |i, j, _d, _r2, w| {
+///     (a[j] - a[i]) * w
+/// })?;
+/// let e = (-0.5f64).exp(); // w at r = 0.5 = σ
+/// assert!((da[0] - 3.0 * e).abs() < 1e-15 && (da[1] + 3.0 * e).abs() < 1e-15 && da[2] == 0.0);
+/// # Ok::<(), vortex_fmm::FmmError>(())
+/// ```
+pub fn pair_exchange_weighted<T, W, F>(
+    positions: &[Vec3],
+    cutoff: f64,
+    symmetry: Symmetry,
+    par: Par,
+    weight: &W,
+    f: F,
+) -> Result<Vec<T>, FmmError>
+where
+    T: Default + Clone + AddAssign + SubAssign + Send,
+    W: PairWeight + ?Sized,
+    F: Fn(usize, usize, Vec3, f64, f64) -> T + Sync,
+{
+    pair_exchange_search(positions, cutoff, symmetry, par, Some(weight), f)
+}
+
+/// The search behind [`pair_exchange`] and [`pair_exchange_weighted`].
+fn pair_exchange_search<T, W, F>(
+    positions: &[Vec3],
+    cutoff: f64,
+    symmetry: Symmetry,
+    par: Par,
+    weight: Option<&W>,
+    f: F,
+) -> Result<Vec<T>, FmmError>
+where
+    T: Default + Clone + AddAssign + SubAssign + Send,
+    W: PairWeight + ?Sized,
+    F: Fn(usize, usize, Vec3, f64, f64) -> T + Sync,
+{
     check_vectors(positions, Quantity::SourcePosition)?;
     let cutoff2 = check_cutoff(cutoff)?;
     if positions.len() < 2 {
@@ -245,6 +496,7 @@ where
         cells: &cells,
         reach: Reach::new(grid, cutoff, cutoff2),
         symmetry,
+        weight,
         f: &f,
     };
     let mut sorted = vec![T::default(); positions.len()];
@@ -266,26 +518,27 @@ where
 
 /// The pair exchange of one cell with itself and its 13 neighbours of larger key (each pair of
 /// cells once).
-struct Exchange<'a, F> {
+struct Exchange<'a, W: ?Sized, F> {
     cells: &'a CellList,
     /// The positions in cell order (`sorted[e] = positions[cells.order[e]]`).
     sorted: Vec<Vec3>,
     reach: Reach,
     symmetry: Symmetry,
+    weight: Option<&'a W>,
     f: &'a F,
 }
 
-impl<F> Exchange<'_, F> {
+impl<W: PairWeight + ?Sized, F> Exchange<'_, W, F> {
     /// The pairs within `cell` and between it and its upper neighbours.
     fn cell<T>(&self, cell: usize, slots: &[Mutex<&mut [T]>])
     where
         T: Clone + AddAssign + SubAssign,
-        F: Fn(usize, usize, Vec3, f64) -> T,
+        F: Fn(usize, usize, Vec3, f64, f64) -> T,
     {
         // Locks are taken in ascending cell order (own cell, then larger keys), and the colouring
         // keeps tasks of one class apart, so they never wait.
         let mut own = slots[cell].lock().unwrap_or_else(PoisonError::into_inner);
-        let mut found = Vec::new();
+        let mut found = Found::default();
         self.within(cell, &mut own, &mut found);
         for other in self.cells.upper_neighbours(self.cells.keys[cell]).into_iter().flatten() {
             let mut theirs = slots[other].lock().unwrap_or_else(PoisonError::into_inner);
@@ -294,30 +547,32 @@ impl<F> Exchange<'_, F> {
     }
 
     /// The pairs a < b of one cell: sorted by z, the partners of a follow it up to the z reach.
-    fn within<T>(&self, cell: usize, out: &mut [T], found: &mut Vec<usize>)
+    fn within<T>(&self, cell: usize, out: &mut [T], found: &mut Found)
     where
         T: Clone + AddAssign + SubAssign,
-        F: Fn(usize, usize, Vec3, f64) -> T,
+        F: Fn(usize, usize, Vec3, f64, f64) -> T,
     {
         let entries = self.cells.entries(cell..cell + 1);
         let ids = &self.cells.order[entries.clone()];
         let x = &self.sorted[entries];
         for a in 0..ids.len() {
             let (head, tail) = out.split_at_mut(a + 1);
-            found.clear();
+            found.idx.clear();
             let window = z_window(x, a + 1..ids.len(), x[a].z, self.reach.full_width());
-            collect_within(x, window, &x[a], self.reach.cutoff2, found);
-            for &b in found.iter() {
-                self.pair((ids[a], &x[a]), (ids[b], &x[b]), &mut head[a], &mut tail[b - a - 1]);
-            }
+            collect_within(x, window, &x[a], self.reach.cutoff2, &mut found.idx);
+            let Found { idx, batch } = found;
+            batch.for_each_pair(x, idx, &x[a], self.weight, |k, d, r2, w| {
+                let b = idx[k];
+                self.pair((ids[a], ids[b]), (d, r2, w), &mut head[a], &mut tail[b - a - 1]);
+            });
         }
     }
 
     /// The pairs of a point of `cell` and one of `other` (a neighbour with a larger key).
-    fn between<T>(&self, cell: usize, other: usize, own: &mut [T], theirs: &mut [T], found: &mut Vec<usize>)
+    fn between<T>(&self, cell: usize, other: usize, own: &mut [T], theirs: &mut [T], found: &mut Found)
     where
         T: Clone + AddAssign + SubAssign,
-        F: Fn(usize, usize, Vec3, f64) -> T,
+        F: Fn(usize, usize, Vec3, f64, f64) -> T,
     {
         let (key, their_key) = (self.cells.keys[cell], self.cells.keys[other]);
         let row = [their_key[0] - key[0], their_key[1] - key[1]];
@@ -333,43 +588,43 @@ impl<F> Exchange<'_, F> {
             let Some(w) = self.reach.half_width(&self.reach.grid.coords(x_a), &key, row) else {
                 continue;
             };
-            found.clear();
+            found.idx.clear();
             collect_within(
                 their_x,
                 z_window(their_x, 0..their_x.len(), x_a.z, w),
                 x_a,
                 self.reach.cutoff2,
-                found,
+                &mut found.idx,
             );
-            for &b in found.iter() {
-                self.pair((i_a, x_a), (their_ids[b], &their_x[b]), slot_a, &mut theirs[b]);
-            }
+            let Found { idx, batch } = found;
+            batch.for_each_pair(their_x, idx, x_a, self.weight, |k, d, r2, w| {
+                let b = idx[k];
+                self.pair((i_a, their_ids[b]), (d, r2, w), slot_a, &mut theirs[b]);
+            });
         }
     }
 
-    /// One pair, given as (caller index, position) from the cell-ordered copy, which spares the
-    /// two reads of the caller's positions in caller order (the same values, so the same d).
+    /// One pair a, b (caller indices) that passed the cutoff test, with d = x_a − x_b from the
+    /// cell-ordered copy of the positions (the caller's values, so the caller's d), its r² and its
+    /// weight. The pair function sees i < j and d = x_i − x_j (−d when b < a: exact, and with
+    /// the same r²).
     #[inline]
-    fn pair<T>(&self, (i_a, x_a): (usize, &Vec3), (i_b, x_b): (usize, &Vec3), slot_a: &mut T, slot_b: &mut T)
+    fn pair<T>(&self, (i_a, i_b): (usize, usize), (d, r2, w): (Vec3, f64, f64), slot_a: &mut T, slot_b: &mut T)
     where
         T: Clone + AddAssign + SubAssign,
-        F: Fn(usize, usize, Vec3, f64) -> T,
+        F: Fn(usize, usize, Vec3, f64, f64) -> T,
     {
-        let (i, j, x_i, x_j, slot_i, slot_j) = if i_a < i_b {
-            (i_a, i_b, x_a, x_b, slot_a, slot_b)
+        let (i, j, d, slot_i, slot_j) = if i_a < i_b {
+            (i_a, i_b, d, slot_a, slot_b)
         } else {
-            (i_b, i_a, x_b, x_a, slot_b, slot_a)
+            (i_b, i_a, -d, slot_b, slot_a)
         };
-        let d = x_i - x_j;
-        let r2 = d.norm_squared();
-        if r2 < self.reach.cutoff2 {
-            let v = (self.f)(i, j, d, r2);
-            match self.symmetry {
-                Symmetry::Symmetric => *slot_j += v.clone(),
-                Symmetry::Antisymmetric => *slot_j -= v.clone(),
-            }
-            *slot_i += v;
+        let v = (self.f)(i, j, d, r2, w);
+        match self.symmetry {
+            Symmetry::Symmetric => *slot_j += v.clone(),
+            Symmetry::Antisymmetric => *slot_j -= v.clone(),
         }
+        *slot_i += v;
     }
 }
 

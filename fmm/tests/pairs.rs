@@ -9,7 +9,9 @@ use std::f64::consts::TAU;
 use std::ops::AddAssign;
 
 use common::pool;
-use vortex_fmm::pairs::{Symmetry, pair_exchange, pair_sum};
+use vortex_fmm::pairs::{
+    GaussianWeight, PairWeight, Symmetry, pair_exchange, pair_exchange_weighted, pair_sum, pair_sum_weighted,
+};
 use vortex_fmm::testing::{Distribution, SplitMix64, cloud};
 use vortex_fmm::{FmmError, Images, Par, Quantity, Transform, Vec3};
 
@@ -444,4 +446,91 @@ fn seq_and_rayon_are_bitwise_identical() {
             assert!(bitwise_eq(&ex, &seq_exchange), "pair_exchange, {n_threads} threads");
         });
     }
+}
+
+/// The weighted sums hand each pair w(r²) from one batched call per point, and the same r² the
+/// unweighted sums pass: so they equal, bit for bit, the unweighted sums whose pair function
+/// evaluates the same weight itself (`GaussianWeight::at` is the batch's arithmetic), with
+/// images, for the exchange, and for 1, 2 and 4 threads.
+#[test]
+fn weighted_sums_equal_unweighted_sums_evaluating_the_weight_per_pair() {
+    let s = scene(1500, 15);
+    let rot = Images::rotational(3, Vec3::z(), Vec3::new(-0.1, -0.1, 0.0)).expect("valid");
+    let w = GaussianWeight::core(s.pse.sigma).expect("valid core size");
+    let alpha = &s.pse.alpha;
+    let one_sided = |p: usize, q: usize, t: &Transform, d: Vec3, r2: f64, z: f64| {
+        (t.pseudovector(alpha[q]) - alpha[p]) * (z * (1.0 + d.x)) + Vec3::repeat(r2)
+    };
+    let exchanged = |p: usize, q: usize, d: Vec3, r2: f64, z: f64| (alpha[q] - alpha[p]) * (z * d.y) + Vec3::repeat(r2);
+    for images in [Images::none(), rot] {
+        let want = pair_sum(&s.probes, &s.x, &images, s.cutoff, Par::Seq, |p, q, t, d, r2| {
+            one_sided(p, q, t, d, r2, w.at(r2))
+        })
+        .expect("valid");
+        for n_threads in [1, 2, 4] {
+            let got = pool(n_threads).install(|| {
+                pair_sum_weighted(&s.probes, &s.x, &images, s.cutoff, Par::Rayon, &w, one_sided).expect("valid")
+            });
+            assert!(bitwise_eq(&got, &want), "pair_sum_weighted, {n_threads} threads");
+        }
+    }
+    let want = pair_exchange(&s.x, s.cutoff, Symmetry::Antisymmetric, Par::Seq, |p, q, d, r2| {
+        exchanged(p, q, d, r2, w.at(r2))
+    })
+    .expect("valid");
+    for n_threads in [1, 2, 4] {
+        let got = pool(n_threads).install(|| {
+            pair_exchange_weighted(&s.x, s.cutoff, Symmetry::Antisymmetric, Par::Rayon, &w, exchanged).expect("valid")
+        });
+        assert!(bitwise_eq(&got, &want), "pair_exchange_weighted, {n_threads} threads");
+    }
+}
+
+/// GaussianWeight against libm: its exponential is within 2 ulp (kernel::special's exp_neg), the
+/// amplitude and the product add one rounding each, so 4 ulp relative; and the two sides form the
+/// exponent a = r²/(2σ²) with different roundings (r²·(0.5/σ²) against 0.5 r²/σ²), up to 2ε
+/// relative in a, i.e. 2aε relative in e^(−a). So (4 + 2a)ε, for r from 0 to 37σ (plus
+/// the smallest normal, for products that fall into the subnormals at σ = 1e100); 0 past the
+/// subnormal cut; typed errors for a bad σ or amplitude.
+#[test]
+fn gaussian_weight_is_the_gaussian_core_to_a_few_ulps() {
+    for sigma in [1e-100, 1e-3, 0.7, 1e100] {
+        let w = GaussianWeight::core(sigma).expect("valid core size");
+        let peak = (TAU * sigma * sigma).powf(-1.5);
+        let rhos: Vec<f64> = (0..=3700).map(|k| k as f64 * 0.01).collect();
+        let r2: Vec<f64> = rhos.iter().map(|rho| (rho * sigma) * (rho * sigma)).collect();
+        let mut out = vec![0.0; r2.len()];
+        w.weights(&r2, &mut out);
+        for (k, (&r2, &got)) in r2.iter().zip(&out).enumerate() {
+            let want = peak * (-0.5 * r2 / (sigma * sigma)).exp();
+            let a = 0.5 * rhos[k] * rhos[k];
+            assert!(
+                (got - want).abs() <= (4.0 + 2.0 * a) * EPS * want + f64::MIN_POSITIVE,
+                "σ {sigma:e}, ρ {}: {got:e} vs {want:e}",
+                rhos[k]
+            );
+            assert_eq!(got.to_bits(), w.at(r2).to_bits());
+        }
+    }
+    let w = GaussianWeight::new(1.0, 2.0).expect("valid");
+    assert_eq!(w.at(0.0).to_bits(), 2.0f64.to_bits());
+    assert_eq!(w.at(2.0 * 709.0).to_bits(), 0.0f64.to_bits());
+    for sigma in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e-160] {
+        assert!(
+            matches!(
+                GaussianWeight::new(sigma, 1.0),
+                Err(FmmError::InvalidCoreSize { index: 0, .. })
+            ),
+            "σ = {sigma}"
+        );
+    }
+    assert!(matches!(
+        GaussianWeight::new(1.0, f64::NAN),
+        Err(FmmError::InvalidWeightAmplitude { .. })
+    ));
+    // The core's amplitude overflows below σ ≈ 1e-103: an error naming the fix, not infinite weights.
+    let message = GaussianWeight::core(1e-110)
+        .expect_err("overflowing amplitude")
+        .to_string();
+    assert!(message.contains("amplitude") && message.contains("finite"), "{message}");
 }

@@ -11,12 +11,11 @@
 //!
 //! [`BlowUpGuard`] turns growth beyond set bounds into [`VpmError::BlowUp`], naming the particle.
 
-use vortex_fmm::pairs::pair_sum;
+use vortex_fmm::pairs::{GaussianWeight, pair_sum_weighted};
 use vortex_fmm::{Images, Par, Vec3};
 
 use crate::vpm::error::VpmError;
 use crate::vpm::particles::Particles;
-use crate::vpm::viscous::Zeta;
 
 /// The invariants and magnitudes of a particle field at one time.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -136,12 +135,19 @@ impl BlowUpGuard {
 /// `cutoff_sigmas` σ. Zero for a divergence-free field; a few percent is typical of a resolved one.
 pub fn relative_divergence(p: &Particles, cutoff_sigmas: f64, images: &Images, par: Par) -> Result<f64, VpmError> {
     let s = p.sigma;
-    let core = Zeta::new(s);
-    let sums: Vec<[f64; 4]> = pair_sum(&p.x, &p.x, images, cutoff_sigmas * s, par, |_, q, t, d, r2| {
-        let a = t.pseudovector(p.alpha[q]);
-        let z = core.at(r2);
-        Quad([-(a.dot(&d)) / (s * s) * z, a.x * z, a.y * z, a.z * z])
-    })?
+    let core = GaussianWeight::core(s)?;
+    let sums: Vec<[f64; 4]> = pair_sum_weighted(
+        &p.x,
+        &p.x,
+        images,
+        cutoff_sigmas * s,
+        par,
+        &core,
+        |_, q, t, d, _r2, z| {
+            let a = t.pseudovector(p.alpha[q]);
+            Quad([-(a.dot(&d)) / (s * s) * z, a.x * z, a.y * z, a.z * z])
+        },
+    )?
     .into_iter()
     .map(|q| q.0)
     .collect();

@@ -26,12 +26,12 @@
 
 use std::f64::consts::PI;
 
-use vortex_fmm::pairs::{Symmetry, pair_exchange, pair_sum};
+use vortex_fmm::pairs::{GaussianWeight, Symmetry, pair_exchange_weighted, pair_sum_weighted};
 use vortex_fmm::{Images, Par, Vec3};
 
 use crate::vpm::error::VpmError;
 use crate::vpm::particles::Particles;
-use crate::vpm::viscous::{Zeta, check_cutoff};
+use crate::vpm::viscous::check_cutoff;
 
 /// Cottet's dimensionless constant C for a Smagorinsky-equivalent constant C_s (filter width σ):
 /// C = (3π/5) C_s², from the simple-shear calibration of the [module docs](self).
@@ -73,17 +73,17 @@ pub fn cottet(
     let c = cottet_coefficient(cs) / (sigma * sigma);
     let (x, a, v) = (&p.x, &p.alpha, &p.volume);
     let cutoff = cutoff_sigmas * sigma;
-    let core = Zeta::new(sigma);
+    let core = GaussianWeight::core(sigma)?;
     let rates = if images.is_trivial() {
         // d = x_i − x_j, so (u_j − u_i)·(x_j − x_i) = −(u_j − u_i)·d.
-        pair_exchange(x, cutoff, Symmetry::Antisymmetric, par, |i, j, d, r2| {
+        pair_exchange_weighted(x, cutoff, Symmetry::Antisymmetric, par, &core, |i, j, d, _r2, z| {
             let weight = (u[j] - u[i]).dot(&d).abs();
-            (a[j] * v[i] - a[i] * v[j]) * (c * weight * core.at(r2))
+            (a[j] * v[i] - a[i] * v[j]) * (c * weight * z)
         })?
     } else {
-        pair_sum(x, x, images, cutoff, par, |i, j, t, d, r2| {
+        pair_sum_weighted(x, x, images, cutoff, par, &core, |i, j, t, d, _r2, z| {
             let weight = (t.vector(u[j]) - u[i]).dot(&d).abs();
-            (t.pseudovector(a[j]) * v[i] - a[i] * v[j]) * (c * weight * core.at(r2))
+            (t.pseudovector(a[j]) * v[i] - a[i] * v[j]) * (c * weight * z)
         })?
     };
     Ok(rates)

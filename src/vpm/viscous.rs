@@ -9,7 +9,7 @@
 
 use std::f64::consts::TAU;
 
-use vortex_fmm::pairs::{Symmetry, pair_exchange, pair_sum};
+use vortex_fmm::pairs::{GaussianWeight, Symmetry, pair_exchange_weighted, pair_sum_weighted};
 use vortex_fmm::{Images, Par, Vec3};
 
 use crate::vpm::error::VpmError;
@@ -28,35 +28,10 @@ pub(crate) fn check_cutoff(what: &'static str, cutoff_sigmas: f64) -> Result<(),
     }
 }
 
-/// ζ_σ(r) for r² = `r2`: the Gaussian core of standard deviation σ.
+/// ζ_σ(r) for r² = `r2`: the Gaussian core of standard deviation σ (for single evaluations; the
+/// pair sums take it as [`GaussianWeight::core`], whose exponential vectorises across pairs).
 pub fn zeta(r2: f64, sigma: f64) -> f64 {
-    Zeta::new(sigma).at(r2)
-}
-
-/// ζ_σ with its constants computed once, for the pair loops (one multiplication and one
-/// exponential per pair instead of a division and a power as well).
-#[derive(Clone, Copy, Debug)]
-pub struct Zeta {
-    /// (2π)^(−3/2) σ⁻³.
-    peak: f64,
-    /// −1/(2σ²).
-    exponent: f64,
-}
-
-impl Zeta {
-    /// The core of standard deviation `sigma`.
-    pub fn new(sigma: f64) -> Self {
-        Self {
-            peak: 1.0 / (TAU.powf(1.5) * sigma.powi(3)),
-            exponent: -0.5 / (sigma * sigma),
-        }
-    }
-
-    /// ζ_σ at squared distance `r2`.
-    #[inline]
-    pub fn at(&self, r2: f64) -> f64 {
-        self.peak * (self.exponent * r2).exp()
-    }
+    (-0.5 * r2 / (sigma * sigma)).exp() / (TAU.powf(1.5) * sigma.powi(3))
 }
 
 /// The PSE rates dα_p/dt of the particles (and their `images`), for kinematic viscosity `nu` and a
@@ -77,14 +52,14 @@ pub fn pse(p: &Particles, nu: f64, cutoff_sigmas: f64, images: &Images, par: Par
     let c = 2.0 * nu / (sigma * sigma);
     let (x, a, v) = (&p.x, &p.alpha, &p.volume);
     let cutoff = cutoff_sigmas * sigma;
-    let core = Zeta::new(sigma);
+    let core = GaussianWeight::core(sigma)?;
     let rates = if images.is_trivial() {
-        pair_exchange(x, cutoff, Symmetry::Antisymmetric, par, |i, j, _d, r2| {
-            (a[j] * v[i] - a[i] * v[j]) * (c * core.at(r2))
+        pair_exchange_weighted(x, cutoff, Symmetry::Antisymmetric, par, &core, |i, j, _d, _r2, z| {
+            (a[j] * v[i] - a[i] * v[j]) * (c * z)
         })?
     } else {
-        pair_sum(x, x, images, cutoff, par, |i, j, t, _d, r2| {
-            (t.pseudovector(a[j]) * v[i] - a[i] * v[j]) * (c * core.at(r2))
+        pair_sum_weighted(x, x, images, cutoff, par, &core, |i, j, t, _d, _r2, z| {
+            (t.pseudovector(a[j]) * v[i] - a[i] * v[j]) * (c * z)
         })?
     };
     Ok(rates)

@@ -4,14 +4,15 @@
 //!   speed against Saffman's U = Γ/(4πR)[ln(8R/σ) − 0.904539] at σ/R = 0.05 (goal 1.5 %), 0.1, 0.2;
 //! * `blob-diffusion`: a Gaussian blob under PSE; its variance growth against 2νt (goal 1 %) and Σα;
 //! * `vpm-step`: the time of one RK3 step with stretching and PSE at N ≈ 1e5, FMM at 1e-6
-//!   (goal ≤ 2.5 s on 2 cores), split into FMM, pair sums and the rest.
+//!   (goal ≤ 2.5 s on 2 cores), split into FMM, pair sums and the rest, and the time of one M4′
+//!   redistribution of the stepped ring.
 
 use std::time::Instant;
 
 use propwake::vpm::diagnostics::{Diagnostics, ring_centroid};
 use propwake::vpm::scenes::{Ring, gaussian_blob};
 use propwake::vpm::viscous::pse;
-use propwake::vpm::{Particles, Physics, Rhs, Scheme, Stepper};
+use propwake::vpm::{Lattice, Particles, Physics, Rhs, Scheme, Stepper};
 use serde_json::{Value, json};
 use vortex_fmm::{Accuracy, Images, Par, Vec3};
 
@@ -165,13 +166,23 @@ pub fn step_time(quick: bool) -> Result<Value, String> {
         .map(|s| s["t_step_s"].as_f64().unwrap_or(f64::NAN))
         .collect();
     let value = vortex_fmm::testing::median(&later);
+    // Redistribution is not part of a step (a run redistributes every few steps): one M4′
+    // redistribution of the stepped ring onto the lattice of spacing h, timed alone.
+    let n_before = p.len();
+    let lattice = Lattice::new(h, Vec3::zeros()).map_err(err)?;
+    let start = Instant::now();
+    let remesh = lattice.remesh(&mut p, 1e-5, |_| true);
+    let remesh_s = start.elapsed().as_secs_f64();
+    eprintln!("vpm-step: redistribution of {n_before} particles: {remesh_s:.3} s");
     let goal = 2.5;
     Ok(json!({
         "case": "vpm-step",
         "reference": "issue goal: one RK3 step with stretching and PSE at N = 1e5, FMM at 1e-6, ≤ 2.5 s on 2 cores",
         "value": value, "rel_err": value / goal - 1.0, "goal": goal, "pass": value <= goal, "quick": quick,
-        "n": p.len(), "h": h, "sigma": sigma, "nu": 1e-4, "pse_cutoff_sigma": 5.0, "threads": rayon::current_num_threads(),
+        "n": n_before, "h": h, "sigma": sigma, "nu": 1e-4, "pse_cutoff_sigma": 5.0, "threads": rayon::current_num_threads(),
         "steps": steps,
+        "remesh": {"t_s": remesh_s, "n_before": n_before, "created": remesh.created, "dropped": remesh.dropped,
+                   "dropped_fraction": remesh.dropped_fraction, "threshold": 1e-5},
     }))
 }
 

@@ -121,7 +121,9 @@ impl From<FmmError> for Failure {
             | FmmError::CoreSizeOutOfRange { .. }
             | FmmError::CoreSizesUnsupported { .. } => VFMM_ERR_INVALID_CORE_SIZE,
             FmmError::LengthMismatch { .. } => VFMM_ERR_LENGTH_MISMATCH,
-            FmmError::InvalidParams(_) | FmmError::InvalidCutoff { .. } => VFMM_ERR_INVALID_PARAMS,
+            FmmError::InvalidParams(_) | FmmError::InvalidCutoff { .. } | FmmError::InvalidWeightAmplitude { .. } => {
+                VFMM_ERR_INVALID_PARAMS
+            }
             FmmError::InvalidImages(_) => VFMM_ERR_INVALID_IMAGES,
             FmmError::UnknownKernel { .. } => VFMM_ERR_UNKNOWN_KERNEL,
             _ => VFMM_ERR_INTERNAL,
