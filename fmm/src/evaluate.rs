@@ -22,7 +22,7 @@ use crate::tree::{Octree, TreeLimits, task_roots};
 use crate::workspace::Workspace;
 
 /// Number of independent subtrees the work is cut into (fixed, so results never depend on threads).
-const MIN_TASKS: usize = 96;
+pub(crate) const MIN_TASKS: usize = 96;
 
 /// Diagnostics of one evaluation.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -66,7 +66,7 @@ use std::time::Instant;
 use rayon::prelude::{IntoParallelRefIterator, ParallelIterator};
 
 use crate::direct::{PairMode, PointField, SourceSoa, p2p};
-use crate::evaluate::Stats;
+use crate::evaluate::{MIN_TASKS, Stats};
 use crate::expansion::derivatives::{TENSOR_LANES, TensorLanesScratch, scaled_derivative_tensors_to_order_into};
 use crate::expansion::multi_index::n_coefficients;
 use crate::expansion::operators::m2l_lanes_to_order;
@@ -77,7 +77,7 @@ use crate::params::{FmmParams, MAX_ORDER, Par};
 use crate::sources::{Field, Sources};
 use crate::testing::SplitMix64;
 use crate::traversal::{THETA_CAP, cell_switches, order_for_log_ratio};
-use crate::tree::{Octree, TreeLimits, task_roots};
+use crate::tree::{Octree, TreeLimits, task_roots, task_roots_with};
 
 /// How accurate an evaluation must be.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -729,7 +729,16 @@ impl Tuner {
         src.rebuild(problem.sources.positions, limits);
         let mut tgt = Octree::default();
         tgt.rebuild(problem.targets, limits);
-        let roots = task_roots(&tgt, 96);
+        // The evaluation of leaf size L starts its traversals at the task roots of its own tree,
+        // which for a small cloud (all of its cells leaves before there are 96 of them) are
+        // coarser than the fine tree's: the walk for L starts at those (`task_roots_with`), one
+        // walk per distinct set of roots (a single one for large clouds). From the fine tree's
+        // roots, a helix of 1e4 points was counted with 2.6e7 pairs and 3582 translations at
+        // θ = 0.4, L = 256, where the evaluation does 3.2e7 and 1542.
+        let roots: Vec<Vec<u32>> = LEAVES
+            .iter()
+            .map(|&leaf| task_roots_with(&tgt, MIN_TASKS, |c| c.is_leaf() || c.len() <= leaf))
+            .collect();
         let weight = dry_walk_weights(&tgt, DRY_WALK_FULL_TARGETS);
         let switch = kernel.singular_beyond_within(self.singular_tol());
         let mut cell_switch = Vec::new();
@@ -738,15 +747,22 @@ impl Tuner {
         }
         let walk = DryWalk::new(&src, &tgt, &weight, switch)
             .with_cell_switch((!cell_switch.is_empty()).then_some(&cell_switch[..]));
-        let per_task: Vec<[WalkCounts; N_WALKS]> = match self.config.par {
-            Par::Seq => roots.iter().map(|&r| walk.counted(r)).collect(),
-            Par::Rayon => roots.par_iter().map(|&r| walk.counted(r)).collect(),
-        };
+        let mut per_task: Vec<Vec<[WalkCounts; N_WALKS]>> = Vec::with_capacity(N_LEAVES);
+        for (k, r) in roots.iter().enumerate() {
+            let walked = match roots[..k].iter().position(|earlier| earlier == r) {
+                Some(same) => per_task[same].clone(),
+                None => match self.config.par {
+                    Par::Seq => r.iter().map(|&r| walk.counted(r)).collect(),
+                    Par::Rayon => r.par_iter().map(|&r| walk.counted(r)).collect(),
+                },
+            };
+            per_task.push(walked);
+        }
         let mut counts = Vec::new();
         for (i, &theta) in THETAS.iter().enumerate() {
             for (k, &leaf) in LEAVES.iter().enumerate() {
                 // Summed in task order: the same for every thread count.
-                let total = per_task
+                let total = per_task[k]
                     .iter()
                     .fold(WalkCounts::ZERO, |a, c| a.add(&c[i * N_LEAVES + k]));
                 let cells = (effective_cells(&src, leaf) + effective_cells(&tgt, leaf)) as f64;
@@ -1593,6 +1609,61 @@ mod tests {
                     stats.n_m2l,
                     "θ {theta}, leaf {leaf}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn the_tuner_counts_what_evaluations_count_on_a_small_cloud() {
+        // 4000 points: the trees of leaf sizes 128 and 256 are all leaves before there are 96
+        // cells, so their evaluations start at coarser task roots than the fine tree's; the
+        // tuner's counts (one walk per distinct set of roots) equal the evaluations' exactly
+        // anyway, for every leaf size at two θ (integer-valued sums).
+        let c = crate::testing::cloud(crate::testing::Distribution::Helix, 4000, 3);
+        let kernel = crate::Gaussian::new(c.h()).expect("valid sigma");
+        let sources = crate::Sources::new(&c.positions).with_vortex(&c.alpha);
+        let problem = Problem {
+            sources: &sources,
+            targets: &c.positions,
+            output: Output::Velocity,
+            max_depth: crate::params::MAX_DEPTH,
+        };
+        let mut tuner = Tuner::new(1e-6, TuneConfig::default());
+        tuner.refresh_counts(&kernel, &problem);
+        let mut fine = Octree::default();
+        fine.rebuild(
+            &c.positions,
+            TreeLimits {
+                leaf_size: LEAVES[0],
+                max_depth: crate::params::MAX_DEPTH,
+            },
+        );
+        let coarse = task_roots_with(&fine, MIN_TASKS, |c| c.is_leaf() || c.len() <= LEAVES[N_LEAVES - 1]);
+        assert_ne!(
+            coarse,
+            task_roots(&fine, MIN_TASKS),
+            "the case must exercise coarser roots"
+        );
+        for i in [0, 3] {
+            for &leaf in &LEAVES {
+                let params = FmmParams {
+                    order: 4,
+                    theta: THETAS[i],
+                    leaf_size: leaf,
+                    singular_tol: Some(tuner.singular_tol()),
+                    ..FmmParams::default()
+                };
+                let counted = tuner
+                    .counts
+                    .iter()
+                    .find(|k| same_candidate(k, &params))
+                    .expect("every candidate is counted");
+                let mut fmm = crate::Fmm::new(kernel, params).expect("valid");
+                let (_, stats) = fmm
+                    .evaluate(&sources, crate::Targets::Sources, Output::Velocity)
+                    .expect("valid");
+                assert_eq!(counted.pairs as u64, stats.n_p2p_pairs, "θ {}, leaf {leaf}", THETAS[i]);
+                assert_eq!(counted.n_m2l() as u64, stats.n_m2l, "θ {}, leaf {leaf}", THETAS[i]);
             }
         }
     }

@@ -245,6 +245,14 @@ fn bounding_sphere(points: &[Vec3], ids: &[u32]) -> ([f64; 3], f64, f64) {
 /// repeatedly replaces the largest non-leaf cell by its children. Depends only on the tree, never
 /// on the thread count, so results are identical for any parallelism. Returned in preorder.
 pub fn task_roots(tree: &Octree, min_tasks: usize) -> Vec<u32> {
+    task_roots_with(tree, min_tasks, |c| c.is_leaf())
+}
+
+/// [`task_roots`] of a coarser tree emulated on `tree`: cells for which `is_leaf` holds are not
+/// split. With `is_leaf(c) = c.is_leaf() || c.len() <= L` these are, cell for cell, the task roots
+/// of the tree of the same points built with leaf size L ≥ this tree's (both split at the same
+/// bounding-box centres, and stop at L points).
+pub fn task_roots_with(tree: &Octree, min_tasks: usize, is_leaf: impl Fn(&Cell) -> bool) -> Vec<u32> {
     if tree.cells.is_empty() {
         return Vec::new();
     }
@@ -253,7 +261,7 @@ pub fn task_roots(tree: &Octree, min_tasks: usize) -> Vec<u32> {
         let Some((pos, _)) = tasks
             .iter()
             .enumerate()
-            .filter(|&(_, &c)| !tree.cells[c as usize].is_leaf())
+            .filter(|&(_, &c)| !is_leaf(&tree.cells[c as usize]))
             .max_by_key(|&(_, &c)| (tree.cells[c as usize].len(), std::cmp::Reverse(c)))
         else {
             break;

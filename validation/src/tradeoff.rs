@@ -6,10 +6,13 @@
 //! 500 beyond: [`check_size`]). It writes a CSV of every run,
 //! a markdown table (best fixed setting meeting ε against tolerance mode's choice) and a PNG of error
 //! against time with the Pareto front per N. Value: the worst ratio of tolerance mode's time (after
-//! the choice has settled, the last of its calls) to the best fixed setting meeting ε; goal ≤ 1.5,
-//! and every tolerance-mode result must meet ε. At N = 1e4 both times are medians of 5 (five
-//! evaluations per fixed setting; tolerance mode's calls 3 to 7), since single timings there
-//! scatter by up to 2×.
+//! the choice has settled) to that of the best fixed setting meeting ε; goal ≤ 1.5, and every
+//! tolerance-mode result must meet ε. The sweep finds the best fixed setting; the ratio's two
+//! times are then taken afresh, alternately (one evaluation of the best fixed setting, one settled
+//! tolerance-mode call, `repeats` times; medians), since the least of many noisy sweep timings is
+//! biased low. At N = 1e4 every time is a median of 5 (five evaluations per fixed setting;
+//! tolerance mode's calls 3 to 7), since single timings there scatter by up to 2×. The table
+//! keeps the sweep's time of the best setting and tolerance mode's own settled median as well.
 
 use std::fmt::Write as _;
 
@@ -176,8 +179,9 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
     let csv_path = dir.join("tradeoff.csv");
     let mut csv = CSV_HEADER.to_string();
     let mut table = String::from(
-        "| N | dist | σ/h | ε | best fixed (p, θ, leaf) | its time (s) | its error | tolerance mode (p, θ, leaf) | \
-         time (s) | tries | first call (s) | achieved | ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| N | dist | σ/h | ε | best fixed (p, θ, leaf) | its time in the sweep (s) | its error | tolerance mode (p, θ, leaf) | \
+         time (s) | paired: best fixed / tolerance mode (s) | tries | first call (s) | achieved | ratio |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut worst_ratio: f64 = 0.0;
     let mut worst_err_over_eps: f64 = 0.0;
@@ -192,6 +196,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
         let mut rows = Vec::new();
         let mut fmm = Fmm::new(kernel, FmmParams::default()).map_err(|e| e.to_string())?;
         let mut field = Field::default();
+        let mut scratch = Field::default();
         for &(order, theta, leaf) in &g.settings {
             fmm.set_params(FmmParams {
                 order,
@@ -247,7 +252,37 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 .iter()
                 .filter(|r| r.mode == "fixed" && worst(r.err) <= eps)
                 .min_by(|a, b| a.t_s.total_cmp(&b.t_s));
-            let ratio = best.map(|b| stats.t_total_s / b.t_s);
+            // The sweep's best time is the least of some 45 noisy medians, so it is biased low
+            // (at N = 1e4, where single timings scatter by ±30 %, by up to 1.5×), and it was taken
+            // minutes before tolerance mode ran. The ratio compares fresh timings instead: the best
+            // fixed setting and tolerance mode's settled calls, alternately, `repeats` of each.
+            let paired = match best {
+                Some(b) => {
+                    let setting = (b.order, b.theta, b.leaf);
+                    let mut fixed_times = Vec::new();
+                    let mut tol_times = Vec::new();
+                    for _ in 0..g.repeats.max(1) {
+                        fmm.set_params(FmmParams {
+                            order: setting.0,
+                            theta: setting.1,
+                            leaf_size: setting.2,
+                            ..FmmParams::default()
+                        })
+                        .map_err(|e| e.to_string())?;
+                        let f = fmm
+                            .evaluate_into(&sources, Targets::Sources, Output::VelocityGradient, &mut scratch)
+                            .map_err(|e| e.to_string())?;
+                        fixed_times.push(f.t_total_s);
+                        let t = tuned
+                            .evaluate_into(&sources, Targets::Sources, Output::VelocityGradient, &mut scratch)
+                            .map_err(|e| e.to_string())?;
+                        tol_times.push(t.t_total_s);
+                    }
+                    Some((median(&fixed_times), median(&tol_times)))
+                }
+                None => None,
+            };
+            let ratio = paired.map(|(fixed, tol)| tol / fixed);
             if let Some(r) = ratio {
                 worst_ratio = worst_ratio.max(r);
             }
@@ -258,10 +293,11 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                     format!("{:.1e}", worst(b.err)),
                 )
             });
+            let fmt_paired = paired.map_or("-".to_string(), |(f, t)| format!("{f:.3} / {t:.3}"));
             let p = stats.params;
             writeln!(
                 table,
-                "| {:.0e} | {} | {} | {eps:.0e} | {} | {} | {} | {}, {}, {} | {:.3} | {} | {:.3} | {:.1e} | {} |",
+                "| {:.0e} | {} | {} | {eps:.0e} | {} | {} | {} | {}, {}, {} | {:.3} | {} | {} | {:.3} | {:.1e} | {} |",
                 g.n as f64,
                 g.dist.name(),
                 g.sigma_over_h,
@@ -272,6 +308,7 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 p.theta,
                 p.leaf_size,
                 stats.t_total_s,
+                fmt_paired,
                 stats.estimate.map_or(0, |e| e.tries),
                 first.unwrap_or(f64::NAN),
                 worst(err),
@@ -284,7 +321,9 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
                 "tol_t_s": stats.t_total_s, "tol_first_call_t_s": first, "tol_err": worst(err),
                 "tol_est": stats.estimate.map(|e| e.max()),
                 "tol_tries": stats.estimate.map(|e| e.tries),
-                "best_fixed_t_s": best.map(|b| b.t_s), "ratio": ratio,
+                "best_fixed_t_s": best.map(|b| b.t_s),
+                "paired_best_fixed_t_s": paired.map(|p| p.0), "paired_tol_t_s": paired.map(|p| p.1),
+                "ratio": ratio,
             }));
             rows.push(Row {
                 n: g.n,
