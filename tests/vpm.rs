@@ -152,6 +152,73 @@ fn redistribution_conserves_moments() {
     assert_eq!(half.kept, p.x.iter().filter(|x| x.x <= 0.0).count());
 }
 
+/// Both redistributions run on the rayon pool, each node summing its particles in index order:
+/// the particles they create are bitwise the same on 1, 2 and 3 threads.
+#[test]
+fn redistribution_is_the_same_on_any_number_of_threads() {
+    let (_, ring) = ring_005();
+    let lattice = Lattice::new(0.025, Vec3::new(0.0123, -0.004, 0.007)).unwrap();
+    let sector =
+        propwake::vpm::SectorLattice::new(0.025, Vec3::z(), Vec3::zeros(), Vec3::x(), 5, f64::NEG_INFINITY).unwrap();
+    let bits = |p: &Particles| -> Vec<u64> {
+        (0..p.len())
+            .flat_map(|i| {
+                [
+                    p.x[i].x,
+                    p.x[i].y,
+                    p.x[i].z,
+                    p.alpha[i].x,
+                    p.alpha[i].y,
+                    p.alpha[i].z,
+                    p.volume[i],
+                ]
+            })
+            .map(f64::to_bits)
+            .collect()
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let (mut a, mut b) = (ring.clone(), ring.clone());
+            lattice.remesh(&mut a, 1e-6, |x| x.x > -0.5);
+            sector.remesh(&mut b, 1e-6);
+            (bits(&a), bits(&b))
+        })
+    };
+    let one = run(1);
+    assert!(!one.0.is_empty() && !one.1.is_empty());
+    for threads in [2, 3] {
+        assert!(run(threads) == one, "{threads} threads");
+    }
+}
+
+/// A particle 10²⁰ spacings away (beyond `MAX_LATTICE_COORDINATE`, where node indices are not
+/// exact and would overflow) is kept as it is, counted among the kept, while the others are
+/// redistributed with their Σα (to round-off, as in `redistribution_conserves_moments`).
+#[test]
+fn particles_off_the_lattice_are_kept_as_they_are() {
+    let (_, mut p) = ring_005();
+    let far = (Vec3::new(1e18, -2e18, 0.5), Vec3::new(0.1, 0.2, 0.3), 1e-6);
+    p.push(far.0, far.1, far.2);
+    let total: Vec3 = p.alpha.iter().sum();
+    let n_ring = p.len() - 1;
+    let lattice = Lattice::new(0.01, Vec3::zeros()).unwrap();
+    let report = lattice.remesh(&mut p, 0.0, |_| true);
+    assert_eq!((report.redistributed, report.kept), (n_ring, 1), "{report:?}");
+    let kept = p.x.iter().position(|&x| x == far.0).expect("the far particle is kept");
+    assert!(p.alpha[kept] == far.1 && p.volume[kept].to_bits() == far.2.to_bits());
+    let after: Vec3 = p.alpha.iter().sum();
+    assert!(
+        (after - total).norm() < 1e-13 * total.norm().max(1.0),
+        "{after} vs {total}"
+    );
+    let mut q = Particles::new(0.03).unwrap();
+    q.push(Vec3::new(0.0, 0.0, 5e17), Vec3::x(), 1.0);
+    let sector = propwake::vpm::SectorLattice::new(0.01, Vec3::z(), Vec3::zeros(), Vec3::x(), 5, 0.0).unwrap();
+    let report = sector.remesh(&mut q, 0.0);
+    assert_eq!((report.redistributed, report.kept, q.len()), (0, 1, 1), "{report:?}");
+}
+
 /// Three rings placed around the z axis, simulated whole and as one ring plus rot:3 images (with
 /// stretching and PSE): positions and strengths agree after 3 RK3 steps to the FMM's accuracy
 /// (p = 12, θ = 0.4: 1e-7 relative measured on such fields; 1e-6 asserted).

@@ -15,6 +15,7 @@
 //! * [`simulation`]: a run of a case file with its outputs (summary, diagnostics CSV, VTK).
 //! * [`relax`]: divergence control by relaxation toward ∇ × u (Pedrizzetti).
 
+mod deposit;
 pub mod diagnostics;
 pub mod error;
 pub mod integrate;

@@ -62,7 +62,8 @@ impl Particles {
         self.volume.clear();
     }
 
-    /// Keeps the particles for which `keep(x, α, V)` is true, in order, in place.
+    /// Keeps the particles for which `keep(x, α, V)` is true, in order, in place; `keep` is called
+    /// once per particle, in index order.
     pub fn retain(&mut self, mut keep: impl FnMut(Vec3, Vec3, f64) -> bool) {
         let mut kept = 0;
         for i in 0..self.len() {

@@ -8,12 +8,27 @@
 //! round-off); dropping the nodes below a relative strength threshold is the only loss, and is
 //! reported. New particles sit on the nodes with volume h³.
 
-use std::collections::HashMap;
-
+use rayon::prelude::{IntoParallelRefIterator, ParallelIterator};
 use vortex_fmm::Vec3;
 
+use crate::vpm::deposit::{DENSE_NODES_PER_CONTRIBUTION, Reach, deposit};
 use crate::vpm::error::VpmError;
 use crate::vpm::particles::Particles;
+
+/// Particles farther than this many lattice spacings from the lattice's origin are kept as they
+/// are: beyond 2⁵⁰ the node indices (and a stencil's offsets from them) would no longer be exact in
+/// f64, and near 2⁶³ they would overflow.
+pub const MAX_LATTICE_COORDINATE: f64 = 1_125_899_906_842_624.0;
+
+/// Keeps the particles no stencil reached (outside the region, or off the lattice), in order.
+fn keep_unreached(p: &mut Particles, reach: &[Option<Reach>]) {
+    let mut index = 0;
+    p.retain(|_, _, _| {
+        let keep = reach[index].is_none();
+        index += 1;
+        keep
+    });
+}
 
 /// The M4′ weight W(s).
 pub fn m4prime(s: f64) -> f64 {
@@ -67,19 +82,36 @@ impl Lattice {
         Ok(Self { h, origin })
     }
 
-    /// Redistributes the particles for which `region(x)` holds onto the lattice, keeps the others,
-    /// and drops nodes with |α| below `threshold` × the largest node |α|.
-    pub fn remesh(&self, p: &mut Particles, threshold: f64, region: impl Fn(Vec3) -> bool) -> RemeshReport {
-        let mut nodes: HashMap<[i64; 3], Vec3> = HashMap::with_capacity(8 * p.len());
-        let mut report = RemeshReport::default();
+    /// Redistributes the particles for which `region(x)` holds onto the lattice, keeps the others
+    /// (and any farther than [`MAX_LATTICE_COORDINATE`] spacings from the origin), and drops nodes
+    /// with |α| below `threshold` × the largest node |α|.
+    ///
+    /// Runs on the rayon pool; the result is bitwise the same for any number of threads (each
+    /// node sums its particles in index order: `deposit.rs`).
+    pub fn remesh(&self, p: &mut Particles, threshold: f64, region: impl Fn(Vec3) -> bool + Sync) -> RemeshReport {
         let h = self.h;
-        for i in 0..p.len() {
-            if !region(p.x[i]) {
-                continue;
-            }
-            report.redistributed += 1;
+        let reach: Vec<Option<Reach>> =
+            p.x.par_iter()
+                .map(|&x| {
+                    let s = (x - self.origin) / h;
+                    (region(x) && s.iter().all(|c| c.abs() < MAX_LATTICE_COORDINATE)).then(|| {
+                        let lo = [s.x.floor() as i64 - 1, s.y.floor() as i64 - 1, s.z.floor() as i64 - 1];
+                        Reach {
+                            lo,
+                            hi: lo.map(|c| c + 3),
+                        }
+                    })
+                })
+                .collect();
+        let mut report = RemeshReport {
+            redistributed: reach.iter().flatten().count(),
+            ..RemeshReport::default()
+        };
+        let nodes = deposit(&reach, 64, &[0, 1, 2], DENSE_NODES_PER_CONTRIBUTION, |i, sink| {
+            let Some(Reach { lo: base, .. }) = reach[i] else {
+                return;
+            };
             let s = (p.x[i] - self.origin) / h;
-            let base = [s.x.floor() as i64 - 1, s.y.floor() as i64 - 1, s.z.floor() as i64 - 1];
             let mut w = [[0.0; 4]; 3];
             for (axis, wa) in w.iter_mut().enumerate() {
                 for (k, wk) in wa.iter_mut().enumerate() {
@@ -92,15 +124,13 @@ impl Lattice {
                     let wxy = wx * wy;
                     for (c_i, wz) in w[2].iter().enumerate() {
                         let key = [base[0] + a_i as i64, base[1] + b_i as i64, base[2] + c_i as i64];
-                        *nodes.entry(key).or_insert_with(Vec3::zeros) += a * (wxy * wz);
+                        sink.add(key, a * (wxy * wz));
                     }
                 }
             }
-        }
-        p.retain(|x, _, _| !region(x));
+        });
+        keep_unreached(p, &reach);
         report.kept = p.len();
-        let mut nodes: Vec<([i64; 3], Vec3)> = nodes.into_iter().collect();
-        nodes.sort_unstable_by_key(|(k, _)| *k);
         let max = nodes.iter().map(|(_, a)| a.norm()).fold(0.0, f64::max);
         let (mut total, mut lost) = (0.0, 0.0);
         let volume = h * h * h;
@@ -213,26 +243,23 @@ impl SectorLattice {
     }
 
     /// Redistributes the particles at or behind `x_start` onto the sector's cells, keeps the
-    /// others, and drops cells with |α| below `threshold` × the largest.
+    /// others (and any farther than [`MAX_LATTICE_COORDINATE`] cells from the origin), and drops
+    /// cells with |α| below `threshold` × the largest. Parallel and bitwise thread-count
+    /// independent, as [`Lattice::remesh`].
     pub fn remesh(&self, p: &mut Particles, threshold: f64) -> RemeshReport {
         let tau = std::f64::consts::TAU;
         let dtheta = tau / self.z as f64;
         let e2 = self.axis.cross(&self.e1);
         let h = self.h;
-        let mut nodes: HashMap<[i64; 3], Vec3> = HashMap::with_capacity(8 * p.len());
-        let mut report = RemeshReport::default();
         let behind = |x: Vec3| (x - self.origin).dot(&self.axis) >= self.x_start;
         let stencil = |s: f64| {
             let base = s.floor() as i64 - 1;
             let w: [f64; 4] = std::array::from_fn(|k| m4prime(s - (base + k as i64) as f64));
             (base, w)
         };
-        for i in 0..p.len() {
-            if !behind(p.x[i]) {
-                continue;
-            }
-            report.redistributed += 1;
-            let rel = p.x[i] - self.origin;
+        // Axial coordinate, radius, radial direction and angle in the sector of a position.
+        let cylindrical = |x: Vec3| {
+            let rel = x - self.origin;
             let a = rel.dot(&self.axis);
             let radial = rel - self.axis * a;
             let r = radial.norm();
@@ -242,6 +269,34 @@ impl SectorLattice {
             } else {
                 (self.e1, 0.0)
             };
+            (a, r, e_r, theta)
+        };
+        // Axial cells ia..ia + 3, strips max(jr, 0)..max(jr + 3, 0), and (the tangential stencil
+        // wraps) every cell of the outermost strip.
+        let reach: Vec<Option<Reach>> =
+            p.x.par_iter()
+                .map(|&x| {
+                    let (a, r, _, _) = cylindrical(x);
+                    let on_lattice = (a / h).abs() < MAX_LATTICE_COORDINATE && r / h < MAX_LATTICE_COORDINATE;
+                    (behind(x) && on_lattice).then(|| {
+                        let (ia, jr) = (stencil(a / h - 0.5).0, stencil(r / h - 0.5).0);
+                        let j_hi = (jr + 3).max(0);
+                        Reach {
+                            lo: [ia, jr.max(0), 0],
+                            hi: [ia + 3, j_hi, self.cells_in_strip(j_hi) - 1],
+                        }
+                    })
+                })
+                .collect();
+        let mut report = RemeshReport {
+            redistributed: reach.iter().flatten().count(),
+            ..RemeshReport::default()
+        };
+        let nodes = deposit(&reach, 64, &[0, 1], DENSE_NODES_PER_CONTRIBUTION, |i, sink| {
+            if reach[i].is_none() {
+                return;
+            }
+            let (a, r, e_r, theta) = cylindrical(p.x[i]);
             let e_t = self.axis.cross(&e_r);
             let al = p.alpha[i];
             let cyl = Vec3::new(al.dot(&self.axis), al.dot(&e_r), al.dot(&e_t));
@@ -256,16 +311,14 @@ impl SectorLattice {
                     for (di, wi) in wa.iter().enumerate() {
                         let w = wi * wj * wk;
                         if w != 0.0 {
-                            *nodes.entry([ia + di as i64, j, k]).or_insert_with(Vec3::zeros) += cyl * w;
+                            sink.add([ia + di as i64, j, k], cyl * w);
                         }
                     }
                 }
             }
-        }
-        p.retain(|x, _, _| !behind(x));
+        });
+        keep_unreached(p, &reach);
         report.kept = p.len();
-        let mut nodes: Vec<([i64; 3], Vec3)> = nodes.into_iter().collect();
-        nodes.sort_unstable_by_key(|(k, _)| *k);
         let max = nodes.iter().map(|(_, a)| a.norm()).fold(0.0, f64::max);
         let (mut total, mut lost) = (0.0, 0.0);
         for ([i, j, k], cyl) in nodes {
