@@ -2,8 +2,10 @@
 //! N = 1e5 with σ = h (the mean spacing) and cutoff 5σ, by `pair_sum` without images and with
 //! five-fold rotational images, and by the antisymmetric `pair_exchange`; and the neighbour search
 //! alone (`pair_sum_count`, a trivial pair function); the `_weighted` rows take the Gaussian as a
-//! batched [`GaussianWeight`] instead of calling `exp` in the pair function. Throughput is the
-//! number of pair-function evaluations (pairs within the cutoff) per second.
+//! batched [`GaussianWeight`] instead of calling `exp` in the pair function, and with the rot5
+//! images the one-sided weighted sum is set against `pair_exchange_with_images_weighted`.
+//! Throughput is the number of pair-function evaluations (pairs within the cutoff) per second,
+//! except for that last pair of rows (see there).
 
 // criterion_group! and criterion_main! generate undocumented functions.
 #![allow(missing_docs)]
@@ -11,7 +13,10 @@
 use std::f64::consts::TAU;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use vortex_fmm::pairs::{GaussianWeight, Symmetry, pair_exchange, pair_exchange_weighted, pair_sum, pair_sum_weighted};
+use vortex_fmm::pairs::{
+    GaussianWeight, Symmetry, pair_exchange, pair_exchange_weighted, pair_exchange_with_images_weighted, pair_sum,
+    pair_sum_weighted,
+};
 use vortex_fmm::testing::{Distribution, cloud};
 use vortex_fmm::{Images, Par, Transform, Vec3};
 
@@ -82,6 +87,33 @@ fn pairs(c: &mut Criterion) {
                 .map(|v| v.len())
         })
     });
+    // With the rot5 copies, the one-sided sum against the exchange within the cloud plus the
+    // one-sided image pairs: both at the one-sided sum's (target, copy) pairs, so that their
+    // pairs/s compare as times.
+    group.throughput(Throughput::Elements(count_pairs(x, &rot5, cutoff)));
+    group.bench_function(BenchmarkId::new("pair_sum_weighted", "rot5/rayon"), |b| {
+        b.iter(|| pair_sum_weighted(x, x, &rot5, cutoff, Par::Rayon, &core, weighted).map(|v| v.len()))
+    });
+    let with_images = |p: usize, q: usize, t: Option<&Transform>, d: Vec3, r2: f64, z: f64| {
+        weighted(p, q, t.unwrap_or(&Transform::identity()), d, r2, z)
+    };
+    group.bench_function(
+        BenchmarkId::new("pair_exchange_with_images_weighted", "rot5/rayon"),
+        |b| {
+            b.iter(|| {
+                pair_exchange_with_images_weighted(
+                    x,
+                    &rot5,
+                    cutoff,
+                    Symmetry::Antisymmetric,
+                    Par::Rayon,
+                    &core,
+                    with_images,
+                )
+                .map(|v| v.len())
+            })
+        },
+    );
     group.finish();
 }
 

@@ -187,6 +187,7 @@ where
         targets,
         sources,
         images,
+        0,
         cutoff,
         par,
         None::<&Unweighted>,
@@ -229,14 +230,17 @@ where
     W: PairWeight + ?Sized,
     F: Fn(usize, usize, &Transform, Vec3, f64, f64) -> T + Sync,
 {
-    pair_sum_search(targets, sources, images, cutoff, par, Some(weight), f)
+    pair_sum_search(targets, sources, images, 0, cutoff, par, Some(weight), f)
 }
 
-/// The search behind [`pair_sum`] and [`pair_sum_weighted`].
+/// The search behind [`pair_sum`] and [`pair_sum_weighted`], over the images from `first_image` on
+/// (0: all of them; 1: all but the identity).
+#[allow(clippy::too_many_arguments)]
 fn pair_sum_search<T, W, F>(
     targets: &[Vec3],
     sources: &[Vec3],
     images: &Images,
+    first_image: usize,
     cutoff: f64,
     par: Par,
     weight: Option<&W>,
@@ -251,7 +255,7 @@ where
     check_vectors(sources, Quantity::SourcePosition)?;
     let cutoff2 = check_cutoff(cutoff)?;
     let target_box = bounding_box(targets);
-    let copies = Copies::near(&target_box, sources, images, cutoff, cutoff2);
+    let copies = Copies::near(&target_box, sources, images, first_image, cutoff, cutoff2);
     if targets.is_empty() || copies.positions.is_empty() {
         return Ok(vec![T::default(); targets.len()]);
     }
@@ -388,7 +392,8 @@ impl Batch {
 /// There are no images here: the exchange of i with an image T(x_j) is not the negative of j's
 /// exchange with the inverse image T⁻¹(x_i) (that is the first one transformed by T⁻¹, with its
 /// pseudovectors rotated), so the per-pair bookkeeping that gives conservation does not carry over.
-/// With images, use [`pair_sum`].
+/// With images, [`pair_exchange_with_images_weighted`] exchanges the pairs within the set and adds
+/// the image pairs one-sided.
 ///
 /// # Parallelism
 /// Cells are processed in 27 colour classes (cell coordinates mod 3): two cells of one class are at
@@ -468,6 +473,54 @@ where
     F: Fn(usize, usize, Vec3, f64, f64) -> T + Sync,
 {
     pair_exchange_search(positions, cutoff, symmetry, par, Some(weight), f)
+}
+
+/// [`pair_exchange_weighted`] for particles with image copies: the pairs within `positions` by the
+/// exchange (each pair evaluated once, deposited on both particles), plus the pairs of each particle
+/// with the copies T(x_j) of the other images, one-sided as in [`pair_sum_weighted`]:
+///
+/// `out[i] = Σ_{j≠i} ±f(i, j, None, d, r², w) + Σ_{T≠I} Σ_j f(i, j, Some(T), x_i − T(x_j), r², w)`,
+/// the sign of the first sum from `symmetry` for the pairs where i is the second particle (and
+/// f(i, i, None, …) is not evaluated). `None` stands for the identity, so that the pairs within the
+/// set skip the transform of the source's quantities (the two calls of f are compiled apart, and
+/// the test on the option vanishes from both).
+///
+/// This is the one-sided `pair_sum_weighted(positions, positions, images, …)` (with the identity
+/// for `None`) computed with half the within-set pair evaluations, when f(j, i, None, …) =
+/// ±f(i, j, None, …) (the PSE and Cottet's subgrid term are antisymmetric there) and f vanishes on
+/// a zero-distance self pair.
+/// Σ_i out\[i\] then loses the within-set part to round-off, as in [`pair_exchange`]; the image
+/// part is what the one-sided sum gives. With no images (or only the identity) it is
+/// [`pair_exchange_weighted`] exactly. Bitwise identical for [`Par::Seq`] and [`Par::Rayon`] at any
+/// thread count.
+///
+/// # Errors
+/// As [`pair_exchange`].
+pub fn pair_exchange_with_images_weighted<T, W, F>(
+    positions: &[Vec3],
+    images: &Images,
+    cutoff: f64,
+    symmetry: Symmetry,
+    par: Par,
+    weight: &W,
+    f: F,
+) -> Result<Vec<T>, FmmError>
+where
+    T: Default + Clone + AddAssign + SubAssign + Send,
+    W: PairWeight + ?Sized,
+    F: Fn(usize, usize, Option<&Transform>, Vec3, f64, f64) -> T + Sync,
+{
+    let mut out = pair_exchange_search(positions, cutoff, symmetry, par, Some(weight), |i, j, d, r2, w| {
+        f(i, j, None, d, r2, w)
+    })?;
+    if images.len() > 1 {
+        let copy = |i, j, t: &Transform, d, r2, w| f(i, j, Some(t), d, r2, w);
+        let copies = pair_sum_search(positions, positions, images, 1, cutoff, par, Some(weight), copy)?;
+        for (o, c) in out.iter_mut().zip(copies) {
+            *o += c;
+        }
+    }
+    Ok(out)
 }
 
 /// The search behind [`pair_exchange`] and [`pair_exchange_weighted`].
@@ -846,13 +899,14 @@ struct Copies {
 impl Copies {
     /// The copies of images whose transformed source box is within `cutoff` of `target_box`, and
     /// of those the copied points within `cutoff` of `target_box` on every axis.
-    fn near(target_box: &Aabb, sources: &[Vec3], images: &Images, cutoff: f64, cutoff2: f64) -> Self {
+    /// Images before `first` (the identity when 1) are not copied.
+    fn near(target_box: &Aabb, sources: &[Vec3], images: &Images, first: usize, cutoff: f64, cutoff2: f64) -> Self {
         let mut out = Self::default();
         if target_box.is_empty() || sources.is_empty() {
             return out;
         }
         let source_box = bounding_box(sources);
-        for (k, t) in images.transforms().iter().enumerate() {
+        for (k, t) in images.transforms().iter().enumerate().skip(first) {
             if !image_may_reach(t, &source_box, target_box, cutoff) {
                 continue;
             }
@@ -1027,7 +1081,7 @@ mod tests {
         let sources = [Vec3::zeros(), Vec3::new(1.0, 1.0, 1.0)];
         let target_box = bounding_box(&sources);
         let lattice = Images::lattice(&[Vec3::new(1.5, 0.0, 0.0)], &[3]).expect("valid");
-        let copies = Copies::near(&target_box, &sources, &lattice, 0.6, 0.36);
+        let copies = Copies::near(&target_box, &sources, &lattice, 0, 0.6, 0.36);
         // Copies at x-shifts 0 and ±1.5 (transforms 0, 3 and 4: the lattice lists n = −3..3 after
         // the identity) reach the box [0, 1]³ within 0.6; ±3 and ±4.5 do not.
         let mut kept: Vec<usize> = copies.image.clone();

@@ -10,7 +10,8 @@ use std::ops::AddAssign;
 
 use common::pool;
 use vortex_fmm::pairs::{
-    GaussianWeight, PairWeight, Symmetry, pair_exchange, pair_exchange_weighted, pair_sum, pair_sum_weighted,
+    GaussianWeight, PairWeight, Symmetry, pair_exchange, pair_exchange_weighted, pair_exchange_with_images_weighted,
+    pair_sum, pair_sum_weighted,
 };
 use vortex_fmm::testing::{Distribution, SplitMix64, cloud};
 use vortex_fmm::{FmmError, Images, Par, Quantity, Transform, Vec3};
@@ -484,6 +485,92 @@ fn weighted_sums_equal_unweighted_sums_evaluating_the_weight_per_pair() {
         });
         assert!(bitwise_eq(&got, &want), "pair_exchange_weighted, {n_threads} threads");
     }
+}
+
+/// The exchange with images against the one-sided sum over all copies (the PSE term, with its
+/// Gaussian weight), for rotational copies that overlap the cloud, a mirror just below it and the
+/// two combined: the same terms up to an exact sign (α_q − α_p = −(α_p − α_q) in IEEE arithmetic),
+/// summed in other orders, so within `assert_same_sum`'s bound. Bitwise the same on 1, 2 and 4
+/// threads, and with no images bitwise `pair_exchange_weighted`.
+#[test]
+fn exchange_with_images_equals_the_one_sided_sum_over_all_copies() {
+    let s = scene(1500, 16);
+    let w = GaussianWeight::core(s.pse.sigma).expect("valid core size");
+    let coef = 2.0 * s.pse.nu / (s.pse.sigma * s.pse.sigma) * s.pse.volume;
+    let alpha = &s.pse.alpha;
+    let one_sided = |p: usize, q: usize, t: &Transform, _d: Vec3, _r2: f64, z: f64| {
+        (t.pseudovector(alpha[q]) - alpha[p]) * (coef * z)
+    };
+    let exchanged = |p: usize, q: usize, t: Option<&Transform>, _d: Vec3, _r2: f64, z: f64| {
+        (t.map_or(alpha[q], |t| t.pseudovector(alpha[q])) - alpha[p]) * (coef * z)
+    };
+    let rot = Images::rotational(3, Vec3::new(0.2, 0.1, 1.0), Vec3::new(0.2, 0.3, 0.0)).expect("valid");
+    let mirror = Images::mirror(Vec3::z(), Vec3::new(0.0, 0.0, -0.05)).expect("valid");
+    let both = rot.combine(&mirror);
+    for images in [rot, mirror, both] {
+        let want = pair_sum_weighted(&s.x, &s.x, &images, s.cutoff, Par::Rayon, &w, one_sided).expect("valid input");
+        let counts = count_pairs(&s.x, &s.x, &images, s.cutoff, Par::Rayon);
+        let abs: Vec<f64> = pair_sum_weighted(&s.x, &s.x, &images, s.cutoff, Par::Rayon, &w, |p, q, t, d, r2, z| {
+            one_sided(p, q, t, d, r2, z).norm()
+        })
+        .expect("valid input");
+        let image_pairs: usize = counts.iter().sum::<usize>()
+            - count_pairs(&s.x, &s.x, &Images::none(), s.cutoff, Par::Rayon)
+                .iter()
+                .sum::<usize>();
+        // Measured: 94 316 image pairs with the rotation, 463 with the mirror (the cutoff reaches
+        // 0.11 into the cloud from 0.05 below it), 95 340 with both.
+        assert!(
+            image_pairs > 100,
+            "the copies must reach the cloud: {image_pairs} pairs"
+        );
+        let seq = pair_exchange_with_images_weighted(
+            &s.x,
+            &images,
+            s.cutoff,
+            Symmetry::Antisymmetric,
+            Par::Seq,
+            &w,
+            exchanged,
+        )
+        .expect("valid input");
+        assert_same_sum(&seq, &want, &counts, &abs);
+        for n_threads in [1, 2, 4] {
+            let got = pool(n_threads).install(|| {
+                pair_exchange_with_images_weighted(
+                    &s.x,
+                    &images,
+                    s.cutoff,
+                    Symmetry::Antisymmetric,
+                    Par::Rayon,
+                    &w,
+                    exchanged,
+                )
+                .expect("valid input")
+            });
+            assert!(bitwise_eq(&got, &seq), "{n_threads} threads, {} copies", images.len());
+        }
+    }
+    let plain = pair_exchange_weighted(
+        &s.x,
+        s.cutoff,
+        Symmetry::Antisymmetric,
+        Par::Rayon,
+        &w,
+        |p, q, d, r2, z| exchanged(p, q, None, d, r2, z),
+    )
+    .expect("valid input");
+    let with_none = pair_exchange_with_images_weighted(
+        &s.x,
+        &Images::none(),
+        s.cutoff,
+        Symmetry::Antisymmetric,
+        Par::Rayon,
+        &w,
+        exchanged,
+    )
+    .expect("valid input");
+    assert!(bitwise_eq(&with_none, &plain));
 }
 
 /// GaussianWeight against libm: its exponential is within 2 ulp (kernel::special's exp_neg), the

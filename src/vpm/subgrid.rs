@@ -26,7 +26,7 @@
 
 use std::f64::consts::PI;
 
-use vortex_fmm::pairs::{GaussianWeight, Symmetry, pair_exchange_weighted, pair_sum_weighted};
+use vortex_fmm::pairs::{GaussianWeight, Symmetry, pair_exchange_with_images_weighted};
 use vortex_fmm::{Images, Par, Vec3};
 
 use crate::vpm::error::VpmError;
@@ -74,18 +74,21 @@ pub fn cottet(
     let (x, a, v) = (&p.x, &p.alpha, &p.volume);
     let cutoff = cutoff_sigmas * sigma;
     let core = GaussianWeight::core(sigma)?;
-    let rates = if images.is_trivial() {
-        // d = x_i − x_j, so (u_j − u_i)·(x_j − x_i) = −(u_j − u_i)·d.
-        pair_exchange_weighted(x, cutoff, Symmetry::Antisymmetric, par, &core, |i, j, d, _r2, z| {
-            let weight = (u[j] - u[i]).dot(&d).abs();
-            (a[j] * v[i] - a[i] * v[j]) * (c * weight * z)
-        })?
-    } else {
-        pair_sum_weighted(x, x, images, cutoff, par, &core, |i, j, t, d, _r2, z| {
-            let weight = (t.vector(u[j]) - u[i]).dot(&d).abs();
-            (t.pseudovector(a[j]) * v[i] - a[i] * v[j]) * (c * weight * z)
-        })?
-    };
+    // Exchanged within the set (half the pair evaluations), one-sided with the image copies;
+    // d = x_i − T(x_j), so (u_j − u_i)·(x_j − x_i) = −(u_j − u_i)·d.
+    let rates = pair_exchange_with_images_weighted(
+        x,
+        images,
+        cutoff,
+        Symmetry::Antisymmetric,
+        par,
+        &core,
+        |i, j, t, d, _r2, z| {
+            let (u_j, a_j) = t.map_or((u[j], a[j]), |t| (t.vector(u[j]), t.pseudovector(a[j])));
+            let weight = (u_j - u[i]).dot(&d).abs();
+            (a_j * v[i] - a[i] * v[j]) * (c * weight * z)
+        },
+    )?;
     Ok(rates)
 }
 

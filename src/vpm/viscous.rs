@@ -9,7 +9,7 @@
 
 use std::f64::consts::TAU;
 
-use vortex_fmm::pairs::{GaussianWeight, Symmetry, pair_exchange_weighted, pair_sum_weighted};
+use vortex_fmm::pairs::{GaussianWeight, Symmetry, pair_exchange_with_images_weighted};
 use vortex_fmm::{Images, Par, Vec3};
 
 use crate::vpm::error::VpmError;
@@ -53,14 +53,18 @@ pub fn pse(p: &Particles, nu: f64, cutoff_sigmas: f64, images: &Images, par: Par
     let (x, a, v) = (&p.x, &p.alpha, &p.volume);
     let cutoff = cutoff_sigmas * sigma;
     let core = GaussianWeight::core(sigma)?;
-    let rates = if images.is_trivial() {
-        pair_exchange_weighted(x, cutoff, Symmetry::Antisymmetric, par, &core, |i, j, _d, _r2, z| {
-            (a[j] * v[i] - a[i] * v[j]) * (c * z)
-        })?
-    } else {
-        pair_sum_weighted(x, x, images, cutoff, par, &core, |i, j, t, _d, _r2, z| {
-            (t.pseudovector(a[j]) * v[i] - a[i] * v[j]) * (c * z)
-        })?
-    };
+    // Exchanged within the set (half the pair evaluations), one-sided with the image copies.
+    let rates = pair_exchange_with_images_weighted(
+        x,
+        images,
+        cutoff,
+        Symmetry::Antisymmetric,
+        par,
+        &core,
+        |i, j, t, _d, _r2, z| {
+            let a_j = t.map_or(a[j], |t| t.pseudovector(a[j]));
+            (a_j * v[i] - a[i] * v[j]) * (c * z)
+        },
+    )?;
     Ok(rates)
 }
