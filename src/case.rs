@@ -14,6 +14,9 @@
 //! viscosity_m2_s = 0.0       # 0: inviscid (no PSE)
 //! subgrid_cs = 0.0           # Cottet's subgrid model, Smagorinsky-equivalent C_s (0: off)
 //! fmm_tolerance = 1e-6       # relative L2 error of u and ∇u
+//! # fmm_order = 12           # instead of the tolerance: a fixed setting (bitwise repeatable runs)
+//! # fmm_theta = 0.5          #   its opening angle (default 0.5)
+//! # fmm_leaf_size = 64       #   and leaf size (default 64)
 //! h_m = 0.025                # lattice spacing of the scene's particles
 //! sigma_over_h = 1.2         # particle core σ = sigma_over_h · h
 //! output_every = 10          # VTK frame every so many steps (0: none)
@@ -74,7 +77,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 use thiserror::Error;
-use vortex_fmm::{Images, Vec3};
+use vortex_fmm::{Accuracy, FmmParams, Images, ParamError, Vec3};
 
 use crate::bem::openwater::{Friction, OpenWater};
 use crate::bem::solve::Kutta;
@@ -311,6 +314,9 @@ struct VpmFile {
     subgrid_cs: f64,
     #[serde(default = "default_tolerance")]
     fmm_tolerance: f64,
+    fmm_order: Option<usize>,
+    fmm_theta: Option<f64>,
+    fmm_leaf_size: Option<usize>,
     h_m: f64,
     #[serde(default = "default_overlap")]
     sigma_over_h: f64,
@@ -716,8 +722,10 @@ pub struct VpmCase {
     pub scheme: Scheme,
     /// Physics (stretching, viscosity, free stream).
     pub physics: Physics,
-    /// FMM tolerance.
+    /// FMM tolerance (used unless `fmm_fixed` is given).
     pub fmm_tolerance: f64,
+    /// A fixed FMM setting (`fmm_order`, `fmm_theta`, `fmm_leaf_size`) instead of tolerance mode.
+    pub fmm_fixed: Option<FmmParams>,
     /// Particle spacing (m).
     pub h: f64,
     /// Particle core size σ (m).
@@ -815,6 +823,35 @@ impl VpmCase {
                 "a relative error in (0, 1), e.g. 1e-6",
             ));
         }
+        let fmm_fixed = match (v.fmm_order, v.fmm_theta, v.fmm_leaf_size) {
+            (None, None, None) => None,
+            (None, theta, leaf) => {
+                let key = if theta.is_some() {
+                    "vpm.fmm_theta"
+                } else {
+                    "vpm.fmm_leaf_size"
+                };
+                let value = theta.map_or_else(|| leaf.unwrap_or(0).to_string(), |t| t.to_string());
+                return Err(bad(key, value, "a fixed FMM setting needs vpm.fmm_order too"));
+            }
+            (Some(order), theta, leaf) => {
+                let params = FmmParams {
+                    order,
+                    theta: theta.unwrap_or(0.5),
+                    leaf_size: leaf.unwrap_or(64),
+                    ..FmmParams::default()
+                };
+                if let Err(e) = params.validate() {
+                    let (key, value) = match e {
+                        ParamError::OrderTooHigh { .. } => ("vpm.fmm_order", order.to_string()),
+                        ParamError::InvalidTheta { theta } => ("vpm.fmm_theta", theta.to_string()),
+                        _ => ("vpm.fmm_leaf_size", params.leaf_size.to_string()),
+                    };
+                    return Err(bad(key, value, "order ≤ 20 (MAX_ORDER), θ in [0, 1), leaf size ≥ 1"));
+                }
+                Some(params)
+            }
+        };
         let scheme = match v.scheme.as_str() {
             "euler" => Scheme::Euler,
             "rk2" => Scheme::Rk2,
@@ -956,6 +993,7 @@ impl VpmCase {
                 ..Physics::default()
             },
             fmm_tolerance: v.fmm_tolerance,
+            fmm_fixed,
             h,
             sigma,
             output_every: v.output_every,
@@ -966,6 +1004,12 @@ impl VpmCase {
             delete_behind: v.delete_behind_m,
             relax,
         })
+    }
+
+    /// The FMM accuracy of the run: the fixed setting if given, the tolerance otherwise.
+    pub fn accuracy(&self) -> Accuracy {
+        self.fmm_fixed
+            .map_or(Accuracy::Tolerance(self.fmm_tolerance), Accuracy::Fixed)
     }
 
     /// The axis along which `remesh_start_m` and `delete_behind_m` are measured, and its origin.

@@ -36,6 +36,11 @@ enum Command {
         /// Folder the case's output folder goes into.
         #[arg(long, default_value = "out")]
         out: PathBuf,
+        /// Continue a particle-method run from out/<case>/checkpoint.bin (written at every VTK
+        /// frame and at the end) up to the case's `steps`; only `steps` and `output_every` may
+        /// have changed since.
+        #[arg(long)]
+        resume: bool,
     },
     /// Runs a panel-method case at several advance ratios: out/<case>/open_water.csv and .png
     /// (against the case's experiment) and summary.json.
@@ -73,9 +78,17 @@ enum Command {
 
 fn main() -> ExitCode {
     match Cli::parse().command {
-        Command::Run { case, out } => {
+        Command::Run { case, out, resume } => {
             let result = Case::load(&case).map_err(|e| e.to_string()).and_then(|c| match c {
+                Case::Vpm(c) if resume => {
+                    simulation::resume(&c, &out, |line| eprintln!("{line}")).map_err(|e| e.to_string())
+                }
                 Case::Vpm(c) => simulation::run(&c, &out, |line| eprintln!("{line}")).map_err(|e| e.to_string()),
+                Case::Bem(_) if resume => Err(
+                    "--resume continues particle-method runs (method = \"vpm\"); a panel-method run is \
+                         a steady solution: run it without --resume"
+                        .to_string(),
+                ),
                 Case::Bem(c) => study::run(&c, &out).map_err(|e| e.to_string()),
             });
             report(result)
@@ -173,7 +186,7 @@ fn check_vpm(c: &VpmCase) {
         .sum();
     println!(
         "{}: vpm, {} ring(s), {n} particles (σ = {:.4e} m, h = {:.4e} m), {} steps of {:e} s, {:?}, \
-         stretching {:?}, ν = {:e} m²/s, FMM tolerance {:e}, Z = {}",
+         stretching {:?}, ν = {:e} m²/s, FMM {}, Z = {}",
         c.name,
         c.rings.len(),
         c.sigma,
@@ -183,7 +196,10 @@ fn check_vpm(c: &VpmCase) {
         c.scheme,
         c.physics.stretching,
         c.physics.viscosity,
-        c.fmm_tolerance,
+        c.fmm_fixed.map_or_else(
+            || format!("tolerance {:e}", c.fmm_tolerance),
+            |f| format!("p = {}, θ = {}, leaf {}", f.order, f.theta, f.leaf_size)
+        ),
         c.z
     );
 }

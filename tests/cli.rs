@@ -102,6 +102,114 @@ fn run_writes_summary_diagnostics_and_frames() {
     );
 }
 
+/// `propwake run` of a fixed-setting case to step 4 in one go, and to step 2 then `--resume`d
+/// to step 4: the particles and every diagnostics row are the same bits (a fixed FMM setting, a
+/// deterministic PSE and redistribution, integrators that keep nothing between steps), and the
+/// summary covers the whole run. Resuming refuses a changed case, a run already at its last step,
+/// a missing or corrupt checkpoint, and a panel-method case, each with its reason.
+#[test]
+fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
+    let dir = scratch("resume");
+    let fixed = CASE.replace(
+        "fmm_tolerance = 1e-4",
+        "fmm_order = 8\nfmm_theta = 0.5\nfmm_leaf_size = 32",
+    );
+    let write_case = |name: &str, steps: usize, text: &str| {
+        let case = dir.join(format!("{name}.toml"));
+        std::fs::write(&case, text.replace("steps = 4", &format!("steps = {steps}"))).unwrap();
+        case
+    };
+    let run = |case: &std::path::Path, out: &str, resume: bool| {
+        let mut c = propwake();
+        c.arg("run").arg(case).arg("--out").arg(dir.join(out));
+        if resume {
+            c.arg("--resume");
+        }
+        c.output().unwrap()
+    };
+    let whole = write_case("ring", 4, &fixed);
+    assert!(run(&whole, "whole", false).status.success());
+    let half = write_case("ring", 2, &fixed);
+    let o = run(&half, "parts", false);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let whole = write_case("ring", 4, &fixed);
+    let o = run(&whole, "parts", true);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let Ok(propwake::case::Case::Vpm(case)) = propwake::case::Case::load(&whole) else {
+        panic!("a particle-method case");
+    };
+    let state = |out: &str| {
+        let path = dir.join(out).join("ring").join("checkpoint.bin");
+        propwake::output::checkpoint::Checkpoint::read_for(&path, &case).unwrap()
+    };
+    let (a, b) = (state("whole"), state("parts"));
+    let bits = |v: &[[f64; 3]]| v.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!((a.step, b.step), (4, 4));
+    assert!(
+        bits(&a.x) == bits(&b.x) && bits(&a.alpha) == bits(&b.alpha),
+        "particles differ"
+    );
+    assert!(a.volume.iter().zip(&b.volume).all(|(u, v)| u.to_bits() == v.to_bits()));
+    assert_eq!(a.t.to_bits(), b.t.to_bits());
+    assert_eq!(a.csv, b.csv, "diagnostics rows");
+    assert_eq!(a.remeshes, b.remeshes);
+    assert_eq!(
+        std::fs::read_to_string(dir.join("parts/ring/diagnostics.csv")).unwrap(),
+        a.csv
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("parts/ring/summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["steps"], 4);
+    assert_eq!(summary["remeshes"].as_array().unwrap().len(), 2);
+    assert_eq!(summary["fmm_setting"]["order"], 8);
+    assert!(summary["fmm_tolerance"].is_null());
+
+    let fails_with = |case: &std::path::Path, out: &str, needle: &str| {
+        let o = run(case, out, true);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(needle), "{needle}: {err}");
+    };
+    fails_with(&whole, "parts", "nothing to resume: the checkpoint is at step 4");
+    let other = write_case("ring", 6, &fixed.replace("dt_s = 0.04", "dt_s = 0.03"));
+    fails_with(&other, "parts", "was written by another case or other settings");
+    fails_with(&other, "nowhere", "checkpoint");
+    std::fs::write(dir.join("parts/ring/checkpoint.bin"), b"not a checkpoint").unwrap();
+    let longer = write_case("ring", 6, &fixed);
+    fails_with(&longer, "parts", "cannot be read");
+    let bem = dir.join("prop.toml");
+    std::fs::write(&bem, bem_case()).unwrap();
+    fails_with(&bem, "parts", "--resume continues particle-method runs");
+}
+
+/// A fixed FMM setting is checked like every other key.
+#[test]
+fn a_fixed_fmm_setting_is_validated() {
+    let dir = scratch("fixed");
+    for (name, text, needle) in [
+        (
+            "theta",
+            CASE.replace("fmm_tolerance = 1e-4", "fmm_order = 8\nfmm_theta = 1.5"),
+            "vpm.fmm_theta = 1.5",
+        ),
+        (
+            "order",
+            CASE.replace("fmm_tolerance = 1e-4", "fmm_order = 40"),
+            "vpm.fmm_order = 40",
+        ),
+        (
+            "alone",
+            CASE.replace("fmm_tolerance = 1e-4", "fmm_leaf_size = 32"),
+            "needs vpm.fmm_order",
+        ),
+    ] {
+        let case = dir.join(format!("{name}.toml"));
+        std::fs::write(&case, text).unwrap();
+        let o = propwake().arg("check").arg(&case).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(needle), "{name}: {err}");
+    }
+}
+
 #[test]
 fn bad_case_files_fail_with_the_key_named() {
     let dir = scratch("bad");

@@ -3,8 +3,10 @@
 //!
 //! * [`vtk`]: particles and panels as legacy-VTK polydata for ParaView.
 //! * [`plot`]: PNG plots (the open-water curve against the experiment).
+//! * [`checkpoint`]: the state of a particle-method run, from which it resumes.
 //! * [`write_atomic`]: the one way files are written.
 
+pub mod checkpoint;
 pub mod plot;
 pub mod vtk;
 

@@ -3,15 +3,19 @@
 //! Outputs in `out/<case>/` (DESIGN §5.5–6), all written atomically: `summary.json` (the DESIGN §6
 //! fields, with null propeller coefficients for a free-vortex case), `diagnostics.csv` (one row per
 //! step, rewritten at every frame and at the end), and `particles_NNNNN.vtk` every `output_every`
-//! steps. A blow-up stops the run with its message after writing what was computed up to there.
+//! steps, and `checkpoint.bin` ([`crate::output::checkpoint`]) at every frame and at the end, from
+//! which [`resume`] continues (or extends a finished run to more `steps`). A blow-up stops the run
+//! with its message after writing what was computed up to there; the checkpoint of the last frame
+//! before it stays.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde_json::json;
-use vortex_fmm::Accuracy;
+use vortex_fmm::Vec3;
 
 use crate::case::{LatticeKind, VpmCase};
+use crate::output::checkpoint::{self, Checkpoint, CheckpointError};
 use crate::output::{vtk, write_atomic};
 use crate::vpm::diagnostics::{BlowUpGuard, Diagnostics};
 use crate::vpm::error::VpmError;
@@ -23,6 +27,19 @@ pub enum RunError {
     /// The particle method stopped (blow-up, refused step, engine error).
     #[error("{0}")]
     Vpm(#[from] VpmError),
+    /// A checkpoint could not be written, read or resumed.
+    #[error("{0}")]
+    Checkpoint(#[from] CheckpointError),
+    /// The checkpoint is already at (or beyond) the case's last step.
+    #[error(
+        "nothing to resume: the checkpoint is at step {at} and the case has vpm.steps = {steps}; raise          vpm.steps to extend the run"
+    )]
+    NothingToResume {
+        /// The checkpoint's step.
+        at: usize,
+        /// The case's steps.
+        steps: usize,
+    },
     /// An output could not be written.
     #[error("cannot write {path}: {source}")]
     Output {
@@ -40,109 +57,221 @@ fn write(path: PathBuf, bytes: &[u8]) -> Result<(), RunError> {
 }
 
 /// Runs `case`, writing into `out_root/<case name>/`; `progress` receives one line per frame.
-pub fn run(case: &VpmCase, out_root: &Path, mut progress: impl FnMut(&str)) -> Result<RunSummary, RunError> {
-    let dir = out_root.join(&case.name);
-    let start = Instant::now();
+///
+/// # Errors
+/// [`RunError`]: the particle method stopped, or an output could not be written.
+pub fn run(case: &VpmCase, out_root: &Path, progress: impl FnMut(&str)) -> Result<RunSummary, RunError> {
     let mut p = Particles::new(case.sigma)?;
     for ring in &case.rings {
         ring.add_to(&mut p)?;
     }
-    let mut rhs = Rhs::new(
-        case.sigma,
-        case.physics,
-        Accuracy::Tolerance(case.fmm_tolerance),
-        case.images.clone(),
-    )?;
+    let d = Diagnostics::of(&p, 0.0);
+    let state = State {
+        p,
+        step: 0,
+        t: 0.0,
+        csv: format!("step,{}\n0,{}\n", Diagnostics::CSV_HEADER, d.csv_row()),
+        step_times: Vec::with_capacity(case.steps),
+        warnings: Vec::new(),
+        remeshes: Vec::new(),
+        time_split_s: [0.0; 3],
+        elapsed_s: 0.0,
+    };
+    if case.output_every > 0 {
+        write(
+            out_root.join(&case.name).join("particles_00000.vtk"),
+            vtk::particles(&state.p, 0.0).as_bytes(),
+        )?;
+    }
+    run_from(case, out_root, state, progress)
+}
+
+/// Continues the run of `case` from the checkpoint in `out_root/<case name>/` up to the case's
+/// `steps`, appending to the outputs of the run that wrote it (the summary covers the whole run).
+///
+/// # Errors
+/// As [`run`], and [`RunError::Checkpoint`] for a missing, corrupt or foreign checkpoint,
+/// [`RunError::NothingToResume`] when it is already at the last step.
+pub fn resume(case: &VpmCase, out_root: &Path, progress: impl FnMut(&str)) -> Result<RunSummary, RunError> {
+    let c = Checkpoint::read_for(&checkpoint::path_in(&out_root.join(&case.name)), case)?;
+    if c.step >= case.steps {
+        return Err(RunError::NothingToResume {
+            at: c.step,
+            steps: case.steps,
+        });
+    }
+    let mut p = Particles::new(c.sigma)?;
+    for ((x, a), v) in c.x.iter().zip(&c.alpha).zip(&c.volume) {
+        p.push(Vec3::from(*x), Vec3::from(*a), *v);
+    }
+    p.validate()?;
+    let remeshes = serde_json::from_str(&c.remeshes).map_err(|e| CheckpointError::Corrupt {
+        path: checkpoint::path_in(&out_root.join(&case.name)),
+        message: format!("its redistribution log: {e}"),
+    })?;
+    let state = State {
+        p,
+        step: c.step,
+        t: c.t,
+        csv: c.csv,
+        step_times: c.step_times,
+        warnings: c.warnings,
+        remeshes,
+        time_split_s: c.time_split_s,
+        elapsed_s: c.elapsed_s,
+    };
+    run_from(case, out_root, state, progress)
+}
+
+/// A run's state between steps: what a checkpoint holds.
+struct State {
+    p: Particles,
+    step: usize,
+    t: f64,
+    csv: String,
+    step_times: Vec<f64>,
+    warnings: Vec<String>,
+    remeshes: Vec<serde_json::Value>,
+    time_split_s: [f64; 3],
+    elapsed_s: f64,
+}
+
+impl State {
+    fn checkpoint(&self, case: &VpmCase) -> Checkpoint {
+        let p = &self.p;
+        Checkpoint {
+            version: checkpoint::FORMAT_VERSION,
+            fingerprint: checkpoint::fingerprint(case),
+            step: self.step,
+            t: self.t,
+            sigma: p.sigma,
+            x: p.x.iter().map(|x| [x.x, x.y, x.z]).collect(),
+            alpha: p.alpha.iter().map(|a| [a.x, a.y, a.z]).collect(),
+            volume: p.volume.clone(),
+            csv: self.csv.clone(),
+            step_times: self.step_times.clone(),
+            warnings: self.warnings.clone(),
+            remeshes: serde_json::Value::from(self.remeshes.clone()).to_string(),
+            time_split_s: self.time_split_s,
+            elapsed_s: self.elapsed_s,
+        }
+    }
+}
+
+/// The time loop from `state` to the case's last step, and the outputs.
+fn run_from(
+    case: &VpmCase,
+    out_root: &Path,
+    mut st: State,
+    mut progress: impl FnMut(&str),
+) -> Result<RunSummary, RunError> {
+    let dir = out_root.join(&case.name);
+    let start = Instant::now();
+    let mut rhs = Rhs::new(case.sigma, case.physics, case.accuracy(), case.images.clone())?;
+    [rhs.timing.fmm_s, rhs.timing.pairs_s, rhs.timing.other_s] = st.time_split_s;
     let mut stepper = Stepper::new(case.scheme);
     stepper.relax = case.relax;
-    let d0 = Diagnostics::of(&p, 0.0);
+    stepper.t = st.t;
+    // The blow-up guard and the summary compare with the scene's initial state.
+    let mut p0 = Particles::new(case.sigma)?;
+    for ring in &case.rings {
+        ring.add_to(&mut p0)?;
+    }
+    let d0 = Diagnostics::of(&p0, 0.0);
+    drop(p0);
     let guard = BlowUpGuard::default();
-    let mut csv = format!("step,{}\n", Diagnostics::CSV_HEADER);
-    csv.push_str(&format!("0,{}\n", d0.csv_row()));
-    let mut step_times = Vec::with_capacity(case.steps);
-    let mut warnings = Vec::new();
-    let mut remesh_log = Vec::new();
-    let mut failure = None;
+    let elapsed_before = st.elapsed_s;
+    let save = |st: &mut State, rhs: &Rhs| {
+        st.time_split_s = [rhs.timing.fmm_s, rhs.timing.pairs_s, rhs.timing.other_s];
+        st.elapsed_s = elapsed_before + start.elapsed().as_secs_f64();
+        st.checkpoint(case).write(&checkpoint::path_in(&dir))
+    };
     let frame = |k: usize, p: &Particles, t: f64| {
         write(
             dir.join(format!("particles_{k:05}.vtk")),
             vtk::particles(p, t).as_bytes(),
         )
     };
-    if case.output_every > 0 {
-        frame(0, &p, 0.0)?;
-    }
-    for k in 1..=case.steps {
+    let mut failure = None;
+    for k in st.step + 1..=case.steps {
+        let p = &mut st.p;
         let t_step = Instant::now();
-        let result = stepper.step(&mut p, case.dt, &mut rhs, None).and_then(|report| {
-            let d = Diagnostics::of(&p, stepper.t);
+        let result = stepper.step(p, case.dt, &mut rhs, None).and_then(|report| {
+            let d = Diagnostics::of(p, stepper.t);
             guard.check(&d0, &d, &stepper.last_rates().dx)?;
             Ok((report, d))
         });
-        step_times.push(t_step.elapsed().as_secs_f64());
-        match result {
-            Ok((report, mut d)) => {
-                let (axis, origin) = case.axial_frame();
-                let before = p.len();
-                p.retain(|x, _, _| (x - origin).dot(&axis) <= case.delete_behind);
-                let mut changed = p.len() < before;
-                if let Some(r) = case.remesh
-                    && k % r.every == 0
-                {
-                    let rep = match r.lattice {
-                        LatticeKind::Cartesian(l) => {
-                            l.remesh(&mut p, r.threshold, |x| (x - origin).dot(&axis) >= r.start)
-                        }
-                        LatticeKind::Sector(l) => l.remesh(&mut p, r.threshold),
-                    };
-                    remesh_log.push(
-                        json!({"step": k, "redistributed": rep.redistributed, "created": rep.created,
-                                           "dropped_fraction": rep.dropped_fraction}),
-                    );
-                    changed = true;
-                }
-                if changed {
-                    d = Diagnostics::of(&p, stepper.t);
-                }
-                csv.push_str(&format!("{k},{}\n", d.csv_row()));
-                for w in report.warnings {
-                    progress(&format!("warning: {w}"));
-                    warnings.push(w);
-                }
-                if case.output_every > 0 && k % case.output_every == 0 {
-                    frame(k, &p, stepper.t)?;
-                    write(dir.join("diagnostics.csv"), csv.as_bytes())?;
-                    progress(&format!(
-                        "step {k}/{}: t = {:.4} s, {} particles, max|α| = {:.3e}, {:.2} s/step",
-                        case.steps,
-                        stepper.t,
-                        d.n,
-                        d.max_alpha,
-                        step_times.last().copied().unwrap_or(0.0)
-                    ));
-                }
-            }
+        st.step_times.push(t_step.elapsed().as_secs_f64());
+        let (report, mut d) = match result {
+            Ok(r) => r,
             Err(e) => {
                 failure = Some(e);
                 break;
             }
+        };
+        let (axis, origin) = case.axial_frame();
+        let before = p.len();
+        p.retain(|x, _, _| (x - origin).dot(&axis) <= case.delete_behind);
+        let mut changed = p.len() < before;
+        if let Some(r) = case.remesh
+            && k % r.every == 0
+        {
+            let rep = match r.lattice {
+                LatticeKind::Cartesian(l) => l.remesh(p, r.threshold, |x| (x - origin).dot(&axis) >= r.start),
+                LatticeKind::Sector(l) => l.remesh(p, r.threshold),
+            };
+            st.remeshes.push(
+                json!({"step": k, "redistributed": rep.redistributed, "created": rep.created,
+                                    "dropped_fraction": rep.dropped_fraction}),
+            );
+            changed = true;
+        }
+        if changed {
+            d = Diagnostics::of(p, stepper.t);
+        }
+        st.csv.push_str(&format!("{k},{}\n", d.csv_row()));
+        for w in report.warnings {
+            progress(&format!("warning: {w}"));
+            st.warnings.push(w);
+        }
+        st.step = k;
+        st.t = stepper.t;
+        if case.output_every > 0 && k % case.output_every == 0 {
+            frame(k, &st.p, stepper.t)?;
+            write(dir.join("diagnostics.csv"), st.csv.as_bytes())?;
+            save(&mut st, &rhs)?;
+            progress(&format!(
+                "step {k}/{}: t = {:.4} s, {} particles, max|α| = {:.3e}, {:.2} s/step",
+                case.steps,
+                stepper.t,
+                d.n,
+                d.max_alpha,
+                st.step_times.last().copied().unwrap_or(0.0)
+            ));
         }
     }
-    write(dir.join("diagnostics.csv"), csv.as_bytes())?;
-    let median = vortex_fmm::testing::median(&step_times);
-    let d = Diagnostics::of(&p, stepper.t);
+    write(dir.join("diagnostics.csv"), st.csv.as_bytes())?;
+    if failure.is_none() {
+        save(&mut st, &rhs)?;
+    }
+    let median = vortex_fmm::testing::median(&st.step_times);
+    let d = Diagnostics::of(&st.p, stepper.t);
     let t = rhs.timing;
+    let fmm_setting = case
+        .fmm_fixed
+        .map(|f| json!({"order": f.order, "theta": f.theta, "leaf_size": f.leaf_size}));
     let json = json!({
         "case": case.name, "method": "vpm", "J": null, "KT": null, "KQ10": null, "eta": null,
-        "steps": step_times.len(), "t_total_s": start.elapsed().as_secs_f64(), "t_step_median_s": median,
+        "steps": st.step_times.len(), "t_total_s": elapsed_before + start.elapsed().as_secs_f64(), "t_step_median_s": median,
         "n_particles": d.n, "n_panels": 0, "t_end_s": stepper.t, "dt_s": case.dt, "z_images": case.z,
-        "sigma_m": case.sigma, "h_m": case.h, "fmm_tolerance": case.fmm_tolerance,
+        "sigma_m": case.sigma, "h_m": case.h,
+        "fmm_tolerance": if fmm_setting.is_some() { None } else { Some(case.fmm_tolerance) }, "fmm_setting": fmm_setting,
         "time_split_s": {"fmm": t.fmm_s, "pair_sums": t.pairs_s, "rhs_other": t.other_s},
         "diagnostics_start": {"total_alpha": d0.total_alpha.as_slice(), "linear_impulse": d0.linear_impulse.as_slice(),
                               "max_alpha": d0.max_alpha},
         "diagnostics_end": {"total_alpha": d.total_alpha.as_slice(), "linear_impulse": d.linear_impulse.as_slice(),
                             "angular_impulse": d.angular_impulse.as_slice(), "enstrophy": d.enstrophy, "max_alpha": d.max_alpha},
-        "warnings": warnings, "stopped": failure.as_ref().map(|e| e.to_string()), "remeshes": remesh_log,
+        "warnings": st.warnings, "stopped": failure.as_ref().map(|e| e.to_string()), "remeshes": st.remeshes,
     });
     write(
         dir.join("summary.json"),
