@@ -37,8 +37,8 @@ enum Command {
         #[arg(long, default_value = "out")]
         out: PathBuf,
         /// Continue a particle-method run from out/<case>/checkpoint.bin (written at every VTK
-        /// frame and at the end) up to the case's `steps`; only `steps` and `output_every` may
-        /// have changed since.
+        /// frame, at the end, and before a step that failed) up to the case's `steps`; only
+        /// `steps`, `output_every` and `dt_s` may have changed since.
         #[arg(long)]
         resume: bool,
     },

@@ -170,7 +170,11 @@ fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
         assert!(!o.status.success() && err.contains(needle), "{needle}: {err}");
     };
     fails_with(&whole, "parts", "nothing to resume: the checkpoint is at step 4");
-    let other = write_case("ring", 6, &fixed.replace("dt_s = 0.04", "dt_s = 0.03"));
+    let other = write_case(
+        "ring",
+        6,
+        &fixed.replace("viscosity_m2_s = 1e-4", "viscosity_m2_s = 2e-4"),
+    );
     fails_with(&other, "parts", "was written by another case or other settings");
     fails_with(&other, "nowhere", "checkpoint");
     std::fs::write(dir.join("parts/ring/checkpoint.bin"), b"not a checkpoint").unwrap();
@@ -179,6 +183,37 @@ fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
     let bem = dir.join("prop.toml");
     std::fs::write(&bem, bem_case()).unwrap();
     fails_with(&bem, "parts", "--resume continues particle-method runs");
+}
+
+/// A step 1000× too long blows the ring up (|α| or |u| beyond the guard's bound, or the step
+/// check refuses it): the run fails with the reason in `stopped`, leaves the checkpoint of the
+/// state before the failing step, and `--resume` with the case's own step then runs to the end.
+#[test]
+fn a_blown_up_run_resumes_with_a_smaller_step() {
+    let dir = scratch("blowup");
+    let case = dir.join("ring.toml");
+    let out = dir.join("out");
+    let run = |text: &str, resume: bool| {
+        std::fs::write(&case, text).unwrap();
+        let mut c = propwake();
+        c.arg("run").arg(&case).arg("--out").arg(&out);
+        if resume {
+            c.arg("--resume");
+        }
+        c.output().unwrap()
+    };
+    let o = run(&CASE.replace("dt_s = 0.04", "dt_s = 40.0"), false);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "the run must stop: {err}");
+    assert!(err.contains("the state after step 0 is in"), "{err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("ring/summary.json")).unwrap()).unwrap();
+    assert!(summary["stopped"].is_string() && summary["steps"] == 0, "{summary}");
+    let o = run(CASE, true);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("ring/summary.json")).unwrap()).unwrap();
+    assert!(summary["stopped"].is_null() && summary["steps"] == 4, "{summary}");
 }
 
 /// A fixed FMM setting is checked like every other key.

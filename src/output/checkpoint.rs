@@ -10,8 +10,9 @@
 //! uninterrupted one to the tolerance, as two separate runs of the same case do.
 //!
 //! A checkpoint resumes only the case that wrote it: it carries a fingerprint of the case
-//! (everything but `steps` and `output_every`, so a finished run can be extended), and a file of
-//! another case or format version is refused with a message saying why.
+//! (everything but `steps`, `output_every` and `dt_s`, so that a finished run can be extended and a
+//! run stopped by a blow-up resumed with a smaller step), and a file of another case or format
+//! version is refused with a message saying why.
 
 use std::path::{Path, PathBuf};
 
@@ -88,8 +89,9 @@ pub enum CheckpointError {
     },
     /// The file was written by another case (or the same case with other settings).
     #[error(
-        "checkpoint {path} was written by another case or other settings of this one (only `steps` and \
-         `output_every` may change between a run and its resumption); run without --resume to start afresh"
+        "checkpoint {path} was written by another case or other settings of this one (only `steps`, \
+         `output_every` and `dt_s` may change between a run and its resumption); run without --resume to \
+         start afresh"
     )]
     OtherCase {
         /// The file.
@@ -102,12 +104,13 @@ pub fn path_in(dir: &Path) -> PathBuf {
     dir.join("checkpoint.bin")
 }
 
-/// A fingerprint of `case` without its `steps` and `output_every` (FNV-1a of its debug form,
+/// A fingerprint of `case` without its `steps`, `output_every` and `dt` (FNV-1a of its debug form,
 /// which prints every setting, the f64s to the last digit).
 pub fn fingerprint(case: &VpmCase) -> u64 {
     let mut c = case.clone();
     c.steps = 0;
     c.output_every = 0;
+    c.dt = 0.0;
     format!("{c:?}").bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
         (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
     })

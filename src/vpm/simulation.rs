@@ -5,8 +5,8 @@
 //! step, rewritten at every frame and at the end), and `particles_NNNNN.vtk` every `output_every`
 //! steps, and `checkpoint.bin` ([`crate::output::checkpoint`]) at every frame and at the end, from
 //! which [`resume`] continues (or extends a finished run to more `steps`). A blow-up stops the run
-//! with its message after writing what was computed up to there; the checkpoint of the last frame
-//! before it stays.
+//! with its message after writing what was computed up to there, and the checkpoint of the state
+//! before the failing step.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -193,7 +193,11 @@ fn run_from(
         )
     };
     let mut failure = None;
+    // The state before the step, for the checkpoint of a step that fails (the guard judges the
+    // particles after a step, and a blown-up state is no place to resume from).
+    let mut before_step = st.p.clone();
     for k in st.step + 1..=case.steps {
+        before_step.clone_from(&st.p);
         let p = &mut st.p;
         let t_step = Instant::now();
         let result = stepper.step(p, case.dt, &mut rhs, None).and_then(|report| {
@@ -201,14 +205,20 @@ fn run_from(
             guard.check(&d0, &d, &stepper.last_rates().dx)?;
             Ok((report, d))
         });
-        st.step_times.push(t_step.elapsed().as_secs_f64());
         let (report, mut d) = match result {
             Ok(r) => r,
             Err(e) => {
+                std::mem::swap(&mut st.p, &mut before_step);
+                progress(&format!(
+                    "step {k} failed; the state after step {} is in {} (resume with a smaller dt_s)",
+                    st.step,
+                    checkpoint::path_in(&dir).display()
+                ));
                 failure = Some(e);
                 break;
             }
         };
+        st.step_times.push(t_step.elapsed().as_secs_f64());
         let (axis, origin) = case.axial_frame();
         let before = p.len();
         p.retain(|x, _, _| (x - origin).dot(&axis) <= case.delete_behind);
@@ -251,9 +261,7 @@ fn run_from(
         }
     }
     write(dir.join("diagnostics.csv"), st.csv.as_bytes())?;
-    if failure.is_none() {
-        save(&mut st, &rhs)?;
-    }
+    save(&mut st, &rhs)?;
     let median = vortex_fmm::testing::median(&st.step_times);
     let d = Diagnostics::of(&st.p, stepper.t);
     let t = rhs.timing;
