@@ -32,7 +32,8 @@ pub enum RunError {
     Checkpoint(#[from] CheckpointError),
     /// The checkpoint is already at (or beyond) the case's last step.
     #[error(
-        "nothing to resume: the checkpoint is at step {at} and the case has vpm.steps = {steps}; raise          vpm.steps to extend the run"
+        "nothing to resume: the checkpoint is at step {at} and the case has vpm.steps = {steps}; raise \
+         vpm.steps to extend the run"
     )]
     NothingToResume {
         /// The checkpoint's step.
