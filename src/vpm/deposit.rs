@@ -68,7 +68,15 @@ impl Sink<'_> {
                 value: v,
                 touched,
             } => {
-                let offset = |d: usize| (key[d] - lo[d]) as usize;
+                // A key outside the box would alias another node: refuse it (a caller's bug).
+                let offset = |d: usize| {
+                    let o = key[d].wrapping_sub(lo[d]) as u64 as usize;
+                    assert!(
+                        o < dims[d],
+                        "deposit: key {key:?} outside its particle's declared reach"
+                    );
+                    o
+                };
                 let index = (offset(0) * dims[1] + offset(1)) * dims[2] + offset(2);
                 v[index] += value;
                 touched[index] = true;
@@ -83,8 +91,10 @@ impl Sink<'_> {
 /// `reach[i]` bounds the keys particle i adds to (`None`: it adds nothing), `points` is the number
 /// of stencil points per particle (for the dense/sparse choice), `axes` the axes along which the
 /// lattice may be cut (those whose keys are not wrapped), and `contribute(i, sink)` passes each of
-/// particle i's contributions to `sink.add`. `dense_limit` is the nodes per contribution a dense
-/// slab may have ([`DENSE_NODES_PER_CONTRIBUTION`]; 0 forces hash maps).
+/// particle i's contributions to `sink.add`, each key within `reach[i]` (a key outside it is a bug
+/// of the caller: it panics in a dense slab rather than add to a wrong node). `dense_limit` is the
+/// nodes per contribution a dense slab may have ([`DENSE_NODES_PER_CONTRIBUTION`]; 0 forces hash
+/// maps).
 pub(crate) fn deposit<C>(
     reach: &[Option<Reach>],
     points: usize,
