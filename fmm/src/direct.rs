@@ -381,14 +381,26 @@ fn core_pair_lanes<K: Kernel, const GRAD: bool, const VORT: bool, const SRC: boo
 }
 
 /// The smallest of a chunk's values (not NaN: inputs are validated), by halving, so that the
-/// comparisons run as three vector min instructions rather than a chain of eight.
+/// comparisons run as three vector min instructions rather than a chain of eight (`f64::min`,
+/// which must also handle NaN, compiles to a serial chain of scalar min, compare and blend).
 #[inline(always)]
-fn min_lanes(v: &[f64; LANES]) -> f64 {
+pub(crate) fn min_lanes(v: &[f64; LANES]) -> f64 {
+    reduce_lanes(v, |a, b| if b < a { b } else { a })
+}
+
+/// The largest of a chunk's values (not NaN), by halving as [`min_lanes`].
+#[inline(always)]
+pub(crate) fn max_lanes(v: &[f64; LANES]) -> f64 {
+    reduce_lanes(v, |a, b| if b > a { b } else { a })
+}
+
+#[inline(always)]
+fn reduce_lanes(v: &[f64; LANES], pick: impl Fn(f64, f64) -> f64) -> f64 {
     let mut m = *v;
     let mut width = LANES / 2;
     while width > 0 {
         for l in 0..width {
-            m[l] = if m[l + width] < m[l] { m[l + width] } else { m[l] };
+            m[l] = pick(m[l], m[l + width]);
         }
         width /= 2;
     }

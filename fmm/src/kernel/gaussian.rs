@@ -33,7 +33,7 @@ use super::special::{
     x_erfcx_ge2,
 };
 use super::{INV_4PI, Kernel, PairFactorLanes, PairFactors, Singular};
-use crate::direct::LANES;
+use crate::direct::{LANES, max_lanes, min_lanes};
 use crate::error::FmmError;
 
 /// c = √(2/π)/(4π) = (2π)^{−3/2}: D_n = (−1)ⁿ c σ^{−(2n+1)} F_n(a).
@@ -366,9 +366,10 @@ impl Kernel for Gaussian {
     #[inline(always)]
     fn pair_factor_lanes(&self, r2: &[f64; LANES], singular_r2: f64) -> PairFactorLanes {
         let a: [f64; LANES] = std::array::from_fn(|l| r2[l] * self.half_inv_sigma2);
-        let lo_r2 = r2.iter().fold(f64::INFINITY, |m, &v| m.min(v));
-        let lo = a.iter().fold(f64::INFINITY, |m, &v| m.min(v));
-        let hi = a.iter().fold(0.0f64, |m, &v| m.max(v));
+        // Rounding is monotone, so min/max of the lanes' a are those of r2 scaled: the same bits.
+        let lo_r2 = min_lanes(r2);
+        let lo = lo_r2 * self.half_inv_sigma2;
+        let hi = max_lanes(r2) * self.half_inv_sigma2;
         let mut out = PairFactorLanes::default();
         let mut put = |l: usize, f: PairFactors| {
             out.d1[l] = f.d1;
