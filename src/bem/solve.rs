@@ -603,19 +603,8 @@ mod tests {
     use super::*;
     use crate::geometry::mesh::sphere;
 
-    /// Largest |Cp − (1 − 9/4 sin²θ)| over the panels of a sphere mesh in a unit stream along x.
     fn sphere_error(n_polar: usize, n_azimuth: usize) -> f64 {
-        let mesh = sphere(1.0, n_polar, n_azimuth);
-        let sol = solve_nonlifting(&mesh, Vec3::new(1.0, 0.0, 0.0)).unwrap();
-        mesh.panels
-            .iter()
-            .zip(&sol.cp)
-            .map(|(p, cp)| {
-                let x = p.centroid.normalize();
-                let sin2 = 1.0 - x.x * x.x;
-                (cp - (1.0 - 2.25 * sin2)).abs()
-            })
-            .fold(0.0, f64::max)
+        crate::bem::reference::sphere_cp_error(n_polar, n_azimuth).unwrap()
     }
 
     #[test]
@@ -632,47 +621,16 @@ mod tests {
     }
 
     /// CL of the elliptic wing (AR 6, NACA 0012) at angle `alpha_deg`: from the pressure and
-    /// by Kutta–Joukowski on the wake, CL = 2 ∫Γ dy / (U S).
+    /// by Kutta–Joukowski on the wake.
     pub(crate) fn elliptic_wing_cl(alpha_deg: f64, n_half: usize, n_span: usize) -> (f64, f64) {
         let (p, kj, _) = elliptic_wing_cl_with(alpha_deg, n_half, n_span, Kutta::Linear);
         (p, kj)
     }
 
-    /// [`elliptic_wing_cl`] with the Kutta condition `kutta`, and the largest |ΔCp| between the
-    /// two trailing-edge panels of a strip.
+    /// [`elliptic_wing_cl`] with the Kutta condition `kutta`, and the largest trailing-edge |ΔCp|.
     pub(crate) fn elliptic_wing_cl_with(alpha_deg: f64, n_half: usize, n_span: usize, kutta: Kutta) -> (f64, f64, f64) {
-        use crate::geometry::wing::Wing;
-        let wing = Wing::elliptic(6.0, 0.12);
-        let mesh = wing.mesh(n_half, n_span);
-        let a = alpha_deg.to_radians();
-        let stream = Vec3::new(a.cos(), 0.0, a.sin());
-        let wake = wing.wake(&mesh, n_half, n_span, stream, 50.0 * wing.span).unwrap();
-        let sol = solve_in_field_assembled(&mesh, Some(&wake), &Images::none(), &|_| stream, 1.0, kutta, None).unwrap();
-        let te_jump = wake
-            .upper
-            .iter()
-            .zip(&wake.lower)
-            .map(|(&u, &l)| (sol.cp[u] - sol.cp[l]).abs())
-            .fold(0.0, f64::max);
-        let lift_dir = Vec3::new(-a.sin(), 0.0, a.cos());
-        let span_width = |p: &Panel| {
-            let (lo, hi) = p
-                .vertices
-                .iter()
-                .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v.y), hi.max(v.y)));
-            hi - lo
-        };
-        let kj: f64 = wake
-            .panels
-            .iter()
-            .zip(&sol.wake_mu)
-            .map(|(p, g)| g * span_width(p))
-            .sum::<f64>();
-        (
-            sol.force_coefficient_area(&mesh).dot(&lift_dir) / wing.area(),
-            2.0 * kj / wing.area(),
-            te_jump,
-        )
+        let l = crate::bem::reference::elliptic_wing_lift(alpha_deg, n_half, n_span, kutta).unwrap();
+        (l.cl_pressure, l.cl_kutta_joukowski, l.trailing_edge_jump)
     }
 
     #[test]
@@ -759,9 +717,7 @@ mod tests {
         // potential-flow slope a₀ = 2π(1 + 0.77 t/c) for NACA 0012 (Abbott & von Doenhoff): at 5°,
         // CL = 0.419. Lifting-line theory itself is an approximation at AR 6 (Prandtl's 0.439 and
         // Helmbold's differ by 5 %), so the panel method is asked to fall within 5 % of Helmbold.
-        let a0 = std::f64::consts::TAU * (1.0 + 0.77 * 0.12);
-        let k = a0 / (std::f64::consts::PI * 6.0);
-        let helmbold = a0 / ((1.0 + k * k).sqrt() + k) * 5f64.to_radians();
+        let helmbold = crate::bem::reference::helmbold_cl(6.0, 0.12, 5.0);
         let (cl, kj) = elliptic_wing_cl(5.0, 16, 24);
         eprintln!("elliptic AR 6, 5°: CL pressure {cl:.4}, Kutta–Joukowski {kj:.4}, Helmbold {helmbold:.4}");
         assert!((cl / helmbold - 1.0).abs() < 0.05, "{cl} vs {helmbold}");

@@ -8,10 +8,14 @@
 //!   column, the transitional friction line as a sensitivity, and at J = 1.0 a mesh study (40 × 16, 60 × 25, 80 × 35) and the wake's settings
 //!   (no alignment; the first wake step; the pressure Kutta condition). The goal is judged on the case files' configuration
 //!   (`validation/cases/pptc_bem_j1.0.toml`: no hub, rake downstream).
+//! * `sphere`: a sphere in a uniform stream against Cp = 1 − (9/4) sin²θ, on three meshes.
+//! * `wing`: the elliptic wing of aspect ratio 6 at 5° against lifting-line theory, on three
+//!   meshes, with the lift's linearity in small angles.
 
 use std::path::Path;
 
 use propwake::bem::openwater::{Friction, OpenWater, open_water_with_hub};
+use propwake::bem::reference;
 use propwake::bem::solve::Kutta;
 use propwake::geometry::hub::Hub;
 use propwake::geometry::propeller::{Blade, BladeTable, RakeSign};
@@ -215,5 +219,86 @@ pub fn pptc(quick: bool) -> Result<Value, String> {
         "mesh": format!("{} chordwise × {} radial per blade (+ caps)", 2 * paper_mesh.0, paper_mesh.1),
         "points": table_rows,
         "study_J1": study,
+    }))
+}
+
+/// `sphere`: max |Cp − (1 − 9/4 sin²θ)| over the panels of a unit sphere in a uniform stream on
+/// three meshes (320, 768 and 2000 panels; `--quick`: the first two). Goal (the issue's): ≤ 1 % at
+/// about 2000 panels, and an error that falls with refinement.
+pub fn sphere(quick: bool) -> Result<Value, String> {
+    let meshes: &[(usize, usize)] = if quick {
+        &[(16, 20), (24, 32)]
+    } else {
+        &[(16, 20), (24, 32), (40, 50)]
+    };
+    let mut rows = Vec::new();
+    let mut errors = Vec::new();
+    for &(n_polar, n_azimuth) in meshes {
+        let start = std::time::Instant::now();
+        let error = reference::sphere_cp_error(n_polar, n_azimuth).map_err(|e| e.to_string())?;
+        eprintln!("sphere: {} panels, max |ΔCp| = {error:.3e}", n_polar * n_azimuth);
+        errors.push(error);
+        rows.push(
+            json!({"n_polar": n_polar, "n_azimuth": n_azimuth, "panels": n_polar * n_azimuth,
+                         "max_cp_error": error, "t_s": start.elapsed().as_secs_f64()}),
+        );
+    }
+    let value = errors.last().copied().unwrap_or(f64::NAN);
+    let converging = errors.windows(2).all(|w| w[1] < w[0]);
+    let goal = 0.01;
+    Ok(json!({
+        "case": "sphere",
+        "reference": "potential flow Cp = 1 - (9/4) sin^2(theta); goal max |dCp| <= 0.01 at about 2000 panels, falling with refinement",
+        "value": value, "rel_err": value, "goal": goal, "pass": value <= goal && converging,
+        "converging": converging, "meshes": rows,
+    }))
+}
+
+/// `wing`: C_L of the elliptic wing (AR 6, NACA 0012) at 5° on three meshes (320, 768 and 1728
+/// panels; `--quick`: the first two), from the pressure and from the wake's circulation, against
+/// lifting-line theory with Helmbold's correction; on the 768-panel mesh also C_L at 2.5° and 0°
+/// (linear in small angles, zero for the symmetric section). Goal: within 5 % of Helmbold (at AR 6
+/// Prandtl's and Helmbold's forms of lifting-line theory themselves differ by 5 %; DESIGN §7
+/// quotes Prandtl's thin-wing 0.411), C_L(2.5°)/C_L(5°) = 0.5 within 0.01, |C_L(0°)| ≤ 1e-10.
+pub fn wing(quick: bool) -> Result<Value, String> {
+    let meshes: &[(usize, usize)] = if quick {
+        &[(10, 16), (16, 24)]
+    } else {
+        &[(10, 16), (16, 24), (24, 36)]
+    };
+    let helmbold = reference::helmbold_cl(6.0, 0.12, 5.0);
+    let prandtl = std::f64::consts::TAU * 5f64.to_radians() / (1.0 + 2.0 / 6.0);
+    let lift = |alpha: f64, n_half: usize, n_span: usize| {
+        reference::elliptic_wing_lift(alpha, n_half, n_span, Kutta::Linear).map_err(|e| e.to_string())
+    };
+    let mut rows = Vec::new();
+    let mut last = None;
+    for &(n_half, n_span) in meshes {
+        let start = std::time::Instant::now();
+        let l = lift(5.0, n_half, n_span)?;
+        eprintln!(
+            "wing: {} panels, CL {:.4} (pressure), {:.4} (Kutta-Joukowski), Helmbold {helmbold:.4}",
+            l.panels, l.cl_pressure, l.cl_kutta_joukowski
+        );
+        rows.push(
+            json!({"n_half": n_half, "n_span": n_span, "panels": l.panels, "cl_pressure": l.cl_pressure,
+                         "cl_kutta_joukowski": l.cl_kutta_joukowski, "trailing_edge_dcp": l.trailing_edge_jump,
+                         "t_s": start.elapsed().as_secs_f64()}),
+        );
+        last = Some(l);
+    }
+    let l = last.ok_or("no mesh")?;
+    let at_5 = lift(5.0, 16, 24)?.cl_pressure;
+    let ratio = lift(2.5, 16, 24)?.cl_pressure / at_5;
+    let at_0 = lift(0.0, 16, 24)?.cl_pressure;
+    let rel_err = l.cl_pressure / helmbold - 1.0;
+    let pass = rel_err.abs() <= 0.05 && (ratio - 0.5).abs() <= 0.01 && at_0.abs() <= 1e-10;
+    Ok(json!({
+        "case": "wing",
+        "reference": "lifting-line theory with Helmbold's aspect-ratio correction, a0 = 2 pi (1 + 0.77 t/c): CL(5 deg) at AR 6; goal within 5 %",
+        "value": l.cl_pressure, "rel_err": rel_err, "goal": 0.05, "pass": pass,
+        "cl_helmbold": helmbold, "cl_prandtl_thin": prandtl,
+        "cl_kutta_joukowski": l.cl_kutta_joukowski, "rel_err_kutta_joukowski": l.cl_kutta_joukowski / helmbold - 1.0,
+        "cl_ratio_2p5_to_5deg": ratio, "cl_0deg": at_0, "meshes": rows,
     }))
 }

@@ -5,7 +5,7 @@
 //! Cases available now: `fmm-tradeoff` (the speed–accuracy trade of vortex-fmm against the direct
 //! sum, with tolerance mode against the best fixed setting), `fmm3d` (side by side with FMM3D on
 //! the same points), the particle method's `ring-speed`, `blob-diffusion`, `vpm-step`, `leapfrog`
-//! and `ring-viscous`, and the panel method's `pptc-bem`. Files go to `out/validation/<case>/` (CSV, JSON, PNG), written atomically.
+//! and `ring-viscous`, and the panel method's `pptc-bem`, `sphere` and `wing`. Files go to `out/validation/<case>/` (CSV, JSON, PNG), written atomically.
 
 mod bem;
 mod common;
@@ -22,7 +22,7 @@ use clap::Parser;
 #[command(about = "Runs one validation case and prints one JSON object")]
 struct Args {
     /// The case: fmm-tradeoff | fmm3d | ring-speed | blob-diffusion | vpm-step | leapfrog |
-    /// ring-viscous | pptc-bem.
+    /// ring-viscous | pptc-bem | sphere | wing.
     case: String,
     /// A reduced version (for CI): small N, few settings.
     #[arg(long)]
@@ -47,9 +47,11 @@ fn main() -> ExitCode {
         "leapfrog" => vpm::leapfrog(args.quick),
         "ring-viscous" => vpm::ring_viscous(args.quick),
         "pptc-bem" => bem::pptc(args.quick),
+        "sphere" => bem::sphere(args.quick),
+        "wing" => bem::wing(args.quick),
         other => Err(format!(
             "unknown case '{other}': available cases are fmm-tradeoff, fmm3d, ring-speed, blob-diffusion, \
-             vpm-step, leapfrog, ring-viscous, pptc-bem (the hybrid cases of DESIGN §6 come with their issue)"
+             vpm-step, leapfrog, ring-viscous, pptc-bem, sphere, wing (the hybrid cases of DESIGN §6 come with their issue)"
         )),
     };
     match result {
