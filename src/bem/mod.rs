@@ -9,7 +9,7 @@
 //! * [`openwater`]: the propeller in open water (blade frame, helical wake and its alignment, an
 //!   optional hub, loads with friction, K_T, K_Q, η).
 //! * [`study`]: `propwake run` and `sweep` of a panel-method case file, and their outputs.
-//! * [`reference`]: the sphere and the elliptic wing against their reference flows (tests and the
+//! * [`reference`](mod@reference): the sphere and the elliptic wing against their reference flows (tests and the
 //!   `sphere` and `wing` validation cases).
 
 pub mod influence;
