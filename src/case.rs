@@ -312,8 +312,7 @@ struct VpmFile {
     viscosity_m2_s: f64,
     #[serde(default)]
     subgrid_cs: f64,
-    #[serde(default = "default_tolerance")]
-    fmm_tolerance: f64,
+    fmm_tolerance: Option<f64>,
     fmm_order: Option<usize>,
     fmm_theta: Option<f64>,
     fmm_leaf_size: Option<usize>,
@@ -366,9 +365,8 @@ fn default_scheme() -> String {
 fn default_stretching() -> String {
     "classic".into()
 }
-fn default_tolerance() -> f64 {
-    1e-6
-}
+/// The FMM tolerance when a case gives neither `fmm_tolerance` nor a fixed setting.
+const DEFAULT_TOLERANCE: f64 = 1e-6;
 fn default_overlap() -> f64 {
     1.2
 }
@@ -816,10 +814,11 @@ impl VpmCase {
                 "a Smagorinsky constant ≥ 0 (typically 0.1 to 0.2; 0: no subgrid model)",
             ));
         }
-        if !(v.fmm_tolerance > 0.0 && v.fmm_tolerance < 1.0) {
+        let fmm_tolerance = v.fmm_tolerance.unwrap_or(DEFAULT_TOLERANCE);
+        if !(fmm_tolerance > 0.0 && fmm_tolerance < 1.0) {
             return Err(bad(
                 "vpm.fmm_tolerance",
-                v.fmm_tolerance.to_string(),
+                fmm_tolerance.to_string(),
                 "a relative error in (0, 1), e.g. 1e-6",
             ));
         }
@@ -833,6 +832,14 @@ impl VpmCase {
                 };
                 let value = theta.map_or_else(|| leaf.unwrap_or(0).to_string(), |t| t.to_string());
                 return Err(bad(key, value, "a fixed FMM setting needs vpm.fmm_order too"));
+            }
+            (Some(order), _, _) if v.fmm_tolerance.is_some() => {
+                return Err(bad(
+                    "vpm.fmm_order",
+                    order.to_string(),
+                    "give either vpm.fmm_tolerance (tolerance mode) or a fixed setting (vpm.fmm_order, \
+                     vpm.fmm_theta, vpm.fmm_leaf_size), not both",
+                ));
             }
             (Some(order), theta, leaf) => {
                 let params = FmmParams {
@@ -992,7 +999,7 @@ impl VpmCase {
                 subgrid_cs: v.subgrid_cs,
                 ..Physics::default()
             },
-            fmm_tolerance: v.fmm_tolerance,
+            fmm_tolerance,
             fmm_fixed,
             h,
             sigma,

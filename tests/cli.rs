@@ -236,6 +236,11 @@ fn a_fixed_fmm_setting_is_validated() {
             CASE.replace("fmm_tolerance = 1e-4", "fmm_leaf_size = 32"),
             "needs vpm.fmm_order",
         ),
+        (
+            "both",
+            CASE.replace("fmm_tolerance = 1e-4", "fmm_tolerance = 1e-4\nfmm_order = 8"),
+            "not both",
+        ),
     ] {
         let case = dir.join(format!("{name}.toml"));
         std::fs::write(&case, text).unwrap();
