@@ -161,6 +161,32 @@ fn missing_table(path: &Path, method: &str) -> CaseError {
     )
 }
 
+/// The case's output folder name: `name` if given, else the file stem; one plain folder name
+/// (letters, digits, `_`, `-`, `+`, `.`; not starting with `.`), so that the outputs stay inside
+/// the output folder (`"../x"`, `"/tmp/x"`, `""` or `"a/b"` would write elsewhere).
+fn case_name(path: &Path, name: Option<&str>, stem: &str) -> Result<String, CaseError> {
+    let name = name.unwrap_or(stem);
+    let plain = |c: char| c.is_ascii_alphanumeric() || "_-+.".contains(c);
+    if name.is_empty() || name.starts_with('.') || !name.chars().all(plain) {
+        return Err(value_error(
+            path,
+            "name",
+            format!("{name:?}"),
+            "one folder name of letters, digits, '_', '-', '+' and '.', not starting with '.' (the \
+             outputs go to out/<name>/)",
+        ));
+    }
+    Ok(name.to_string())
+}
+
+/// Three numbers `[x, y, z]`, exactly: serde's fixed-size arrays would accept a longer TOML array
+/// and drop the rest.
+fn exactly_three<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 3], D::Error> {
+    let v = Vec::<f64>::deserialize(d)?;
+    <[f64; 3]>::try_from(v.as_slice())
+        .map_err(|_| serde::de::Error::invalid_length(v.len(), &"three numbers [x, y, z]"))
+}
+
 /// `x` if it is a finite number > 0, else the error `bad()`.
 fn positive_or(x: f64, bad: impl FnOnce() -> CaseError) -> Result<f64, CaseError> {
     if x.is_finite() && x > 0.0 { Ok(x) } else { Err(bad()) }
@@ -331,7 +357,7 @@ struct VpmFile {
     delete_behind_m: f64,
     #[serde(default)]
     relax_time_s: f64,
-    #[serde(default)]
+    #[serde(default, deserialize_with = "exactly_three")]
     freestream_m_s: [f64; 3],
     rings: Vec<RingFile>,
     images: Option<ImagesFile>,
@@ -343,9 +369,9 @@ struct RingFile {
     radius_m: f64,
     circulation_m2_s: f64,
     core_m: f64,
-    #[serde(default)]
+    #[serde(default, deserialize_with = "exactly_three")]
     centre_m: [f64; 3],
-    #[serde(default = "default_axis")]
+    #[serde(default = "default_axis", deserialize_with = "exactly_three")]
     axis: [f64; 3],
 }
 
@@ -353,9 +379,9 @@ struct RingFile {
 #[serde(deny_unknown_fields)]
 struct ImagesFile {
     rotational: usize,
-    #[serde(default = "default_axis")]
+    #[serde(default = "default_axis", deserialize_with = "exactly_three")]
     axis: [f64; 3],
-    #[serde(default)]
+    #[serde(default, deserialize_with = "exactly_three")]
     origin_m: [f64; 3],
 }
 
@@ -367,6 +393,16 @@ fn default_stretching() -> String {
 }
 /// The FMM tolerance when a case gives neither `fmm_tolerance` nor a fixed setting.
 const DEFAULT_TOLERANCE: f64 = 1e-6;
+/// The smallest `fmm_tolerance`: the order cap of 20 in f64 reaches about 1e-12 in u and 1e-11 in
+/// ∇u (validation/README.md), so a smaller request could only fail its checks.
+const MIN_TOLERANCE: f64 = 1e-12;
+/// The most particles a scene may start with: about 10 GB for the particles, the FMM's workspace
+/// and the integrator's registers (a typo in `h_m` otherwise exhausts the memory before any
+/// message).
+const MAX_PARTICLES: f64 = 3e7;
+/// The most rotational copies, and the most sources (copies included) an evaluation may have.
+const MAX_ROTATIONAL: usize = 1000;
+const MAX_SOURCES: f64 = 3e8;
 fn default_overlap() -> f64 {
     1.2
 }
@@ -407,6 +443,7 @@ impl Case {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
+        case_name(path, file.name.as_deref(), &stem)?;
         match file.method.as_str() {
             "vpm" => VpmCase::parse(&text, path, &stem).map(Case::Vpm),
             "bem" => BemCase::from_file(file, path, &stem).map(Case::Bem),
@@ -791,6 +828,7 @@ impl VpmCase {
                 method: file.method,
             });
         }
+        let name = case_name(path, file.name.as_deref(), stem)?;
         let v = file.vpm.ok_or_else(|| missing_table(path, "vpm"))?;
         let positive = |key: &str, x: f64, hint: &'static str| positive_key(path, key, x, hint);
         let dt = positive("vpm.dt_s", v.dt_s, "a time step > 0 in seconds")?;
@@ -815,11 +853,12 @@ impl VpmCase {
             ));
         }
         let fmm_tolerance = v.fmm_tolerance.unwrap_or(DEFAULT_TOLERANCE);
-        if !(fmm_tolerance > 0.0 && fmm_tolerance < 1.0) {
+        if !(MIN_TOLERANCE..1.0).contains(&fmm_tolerance) {
             return Err(bad(
                 "vpm.fmm_tolerance",
                 fmm_tolerance.to_string(),
-                "a relative error in (0, 1), e.g. 1e-6",
+                "a relative error in [1e-12, 1), e.g. 1e-6 (in f64, with orders up to 20, the FMM's \
+                 velocity gradient reaches about 1e-11 at best: a smaller tolerance cannot be met)",
             ));
         }
         let fmm_fixed = match (v.fmm_order, v.fmm_theta, v.fmm_leaf_size) {
@@ -893,8 +932,11 @@ impl VpmCase {
         };
         let unit3 = |key: &str, a: [f64; 3]| {
             let v = finite3(key, a)?;
-            if v.norm() > 0.0 {
-                Ok(v.normalize())
+            // Scaled by the largest component first: |v| of [1e200, 1e200, 0] overflows and that
+            // of [1e-200, 1e-200, 0] underflows, while both are fine directions.
+            let largest = v.amax();
+            if largest > 0.0 {
+                Ok((v / largest).normalize())
             } else {
                 Err(bad(key, format!("{a:?}"), "a non-zero direction"))
             }
@@ -904,6 +946,7 @@ impl VpmCase {
             return Err(bad("vpm.rings", "[]".into(), "at least one [[vpm.rings]] entry"));
         }
         let mut rings = Vec::new();
+        let mut particles = 0.0;
         for (i, r) in v.rings.iter().enumerate() {
             let key = |k: &str| format!("vpm.rings[{i}].{k}");
             let radius = positive(&key("radius_m"), r.radius_m, "a ring radius > 0 in metres")?;
@@ -923,8 +966,25 @@ impl VpmCase {
                 ));
             }
             let mut ring = Ring::with_effective_core(radius, r.circulation_m2_s, core, sigma, h);
+            if ring.cutoff * ring.core >= radius {
+                return Err(bad(
+                    &key("core_m"),
+                    core.to_string(),
+                    "a core whose sampled cross-section (3 σ_c, σ_c² = core_m² − σ²) fits inside the \
+                     ring radius",
+                ));
+            }
             ring.centre = finite3(&key("centre_m"), r.centre_m)?;
             ring.axis = unit3(&key("axis"), r.axis)?;
+            particles += ring.particle_count();
+            if particles > MAX_PARTICLES {
+                return Err(bad(
+                    &key("radius_m, core_m"),
+                    format!("{radius} m, {core} m with h_m = {h} m: {particles:.3e} particles in all"),
+                    "a scene of at most 3e7 particles (each ring has about (2πR/h)·π(3σ_c/h)²): \
+                     a coarser h_m, a smaller ring or a thinner core",
+                ));
+            }
             rings.push(ring);
         }
         if !(v.remesh_threshold.is_finite() && (0.0..1.0).contains(&v.remesh_threshold)) {
@@ -939,6 +999,14 @@ impl VpmCase {
                 "vpm.remesh_start_m / delete_behind_m",
                 "NaN".into(),
                 "an axial coordinate in metres",
+            ));
+        }
+        if v.delete_behind_m == f64::NEG_INFINITY {
+            return Err(bad(
+                "vpm.delete_behind_m",
+                "-inf".into(),
+                "an axial coordinate in metres beyond which particles are deleted (-inf would delete \
+                 every particle; leave the key out to delete none)",
             ));
         }
         let relax = match v.relax_time_s {
@@ -959,6 +1027,17 @@ impl VpmCase {
                 let axis = unit3("vpm.images.axis", im.axis)?;
                 let origin = finite3("vpm.images.origin_m", im.origin_m)?;
                 sector_axis = Some((axis, origin));
+                if im.rotational == 0
+                    || im.rotational > MAX_ROTATIONAL
+                    || im.rotational as f64 * particles > MAX_SOURCES
+                {
+                    return Err(bad(
+                        "vpm.images.rotational",
+                        im.rotational.to_string(),
+                        "a number of copies Z from 1 to 1000, with Z × the scene's particles at most 3e8 \
+                         (the FMM's sources)",
+                    ));
+                }
                 let images = Images::rotational(im.rotational, axis, origin).map_err(|_| {
                     bad(
                         "vpm.images.rotational",
@@ -966,6 +1045,17 @@ impl VpmCase {
                         "a number of copies Z ≥ 1",
                     )
                 })?;
+                for (i, ring) in rings.iter().enumerate() {
+                    let span = ring.angular_span(axis, origin);
+                    if span >= std::f64::consts::TAU / im.rotational as f64 {
+                        return Err(bad(
+                            &format!("vpm.rings[{i}]"),
+                            format!("{:.1}° about the images' axis", span.to_degrees()),
+                            "a ring inside one sector of 360°/Z about vpm.images.axis (its copies \
+                             would overlap it; place it off the axis, or lower Z)",
+                        ));
+                    }
+                }
                 (images, im.rotational)
             }
         };
@@ -988,7 +1078,7 @@ impl VpmCase {
             }
         });
         Ok(VpmCase {
-            name: file.name.unwrap_or_else(|| stem.to_string()),
+            name,
             steps: v.steps,
             dt,
             scheme,
@@ -1056,7 +1146,7 @@ core_m = 0.1
         assert_eq!(c.physics.stretching, Stretching::Classic);
         assert!(c.remesh.is_none() && c.delete_behind == f64::INFINITY);
         let sector = parse(&format!(
-            "{}[vpm.images]\nrotational = 5\n",
+            "{}centre_m = [3.0, 0.0, 0.0]\n[vpm.images]\nrotational = 5\n",
             GOOD.replace("h_m = 0.05", "h_m = 0.05\nremesh_every = 4")
         ))
         .unwrap();
@@ -1150,5 +1240,85 @@ core_m = 0.1
         assert!(subgrid.contains("vpm.subgrid_cs = -0.1"), "{subgrid}");
         let on = parse(&GOOD.replace("h_m = 0.05", "h_m = 0.05\nsubgrid_cs = 0.15")).unwrap();
         assert!((on.physics.subgrid_cs - 0.15).abs() < 1e-15);
+    }
+
+    fn error_of(text: &str) -> String {
+        parse(text).unwrap_err().to_string()
+    }
+
+    /// Values a first check let through and a run then failed on (or ran wrongly with).
+    #[test]
+    fn non_physical_scenes_are_refused_by_name() {
+        // A ring about the images' axis overlaps its own copies.
+        let overlap = error_of(&format!("{GOOD}[vpm.images]\nrotational = 2\n"));
+        assert!(
+            overlap.contains("vpm.rings[0]") && overlap.contains("sector"),
+            "{overlap}"
+        );
+        // Off the axis it fits in one of five sectors (72°; it spans about 51°).
+        parse(&format!(
+            "{GOOD}centre_m = [3.0, 0.0, 0.0]\n[vpm.images]\nrotational = 5\n"
+        ))
+        .unwrap();
+        // The sampled core (3σ_c) wider than the radius gave negative volumes.
+        let fat = error_of(
+            &GOOD
+                .replace("core_m = 0.1", "core_m = 0.5")
+                .replace("radius_m = 1.0", "radius_m = 0.2"),
+        );
+        assert!(
+            fat.contains("vpm.rings[0].core_m") && fat.contains("fits inside"),
+            "{fat}"
+        );
+        // A typo in h_m: about 1.4e9 particles, refused before any is made.
+        let huge = error_of(&GOOD.replace("h_m = 0.05", "h_m = 0.0005"));
+        assert!(
+            huge.contains("radius_m, core_m") && huge.contains("particles in all"),
+            "{huge}"
+        );
+        let copies = error_of(&format!(
+            "{GOOD}centre_m = [3.0, 0.0, 0.0]\n[vpm.images]\nrotational = 100000000000\n"
+        ));
+        assert!(copies.contains("vpm.images.rotational"), "{copies}");
+        let tight = error_of(&GOOD.replace("h_m = 0.05", "h_m = 0.05\nfmm_tolerance = 1e-300"));
+        assert!(tight.contains("vpm.fmm_tolerance"), "{tight}");
+        parse(&GOOD.replace("h_m = 0.05", "h_m = 0.05\nfmm_tolerance = 1e-12")).unwrap();
+        let gone = error_of(&GOOD.replace("h_m = 0.05", "h_m = 0.05\ndelete_behind_m = -inf"));
+        assert!(gone.contains("vpm.delete_behind_m"), "{gone}");
+    }
+
+    /// `[x, y, z]` keys take three numbers, no more (serde's arrays dropped the rest), and a
+    /// direction of any scale is normalised (|v| of 1e200 components overflows, of 1e-200 underflows).
+    #[test]
+    fn vectors_take_exactly_three_numbers_of_any_scale() {
+        let long = error_of(&format!("{GOOD}centre_m = [5.0, 0.0, 0.0, 9.0]\n"));
+        assert!(
+            long.contains("invalid length 4") && long.contains("three numbers"),
+            "{long}"
+        );
+        let short = error_of(&format!("{GOOD}axis = [0.0, 1.0]\n"));
+        assert!(short.contains("invalid length 2"), "{short}");
+        for scale in [1e200, 1e-200] {
+            let c = parse(&format!("{GOOD}axis = [{scale:e}, {scale:e}, 0.0]\n")).unwrap();
+            let expected = Vec3::new(1.0, 1.0, 0.0).normalize();
+            assert!(
+                (c.rings[0].axis - expected).norm() < 1e-15,
+                "{scale:e}: {:?}",
+                c.rings[0].axis
+            );
+        }
+    }
+
+    /// The outputs stay inside the output folder: `name` is one plain folder name.
+    #[test]
+    fn the_case_name_is_one_folder_name() {
+        for bad in ["/tmp/escape", "../escaped", "", ".", "a/b", ".hidden"] {
+            let e = error_of(&format!("name = {bad:?}\n{GOOD}"));
+            assert!(e.contains("name") && e.contains("one folder name"), "{bad}: {e}");
+        }
+        assert_eq!(
+            parse(&format!("name = \"ring-1.5_b\"\n{GOOD}")).unwrap().name,
+            "ring-1.5_b"
+        );
     }
 }

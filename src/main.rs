@@ -61,8 +61,9 @@ enum Command {
     },
     /// On-axis velocity of a vortex ring (Γ = 1, R = 1) of Gaussian particles: FMM, direct, analytic.
     Ring {
-        /// Particles along the ring.
-        #[arg(long, default_value_t = 20_000)]
+        /// Particles along the ring (3 to 10⁸: fewer is no ring, more would not fit in memory).
+        #[arg(long, default_value_t = 20_000,
+              value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(3..=100_000_000))]
         particles: usize,
         /// Core size σ / R.
         #[arg(long, default_value_t = 0.02)]

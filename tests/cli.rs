@@ -216,6 +216,70 @@ fn a_blown_up_run_resumes_with_a_smaller_step() {
     assert!(summary["stopped"].is_null() && summary["steps"] == 4, "{summary}");
 }
 
+/// A fresh run removes the frames, summary and checkpoint an earlier run of the case left (a
+/// shorter run would leave valid-looking frames of the old one beside its own), and a damaged
+/// checkpoint is refused by its checksum rather than resumed.
+#[test]
+fn a_fresh_run_clears_the_old_outputs_and_a_damaged_checkpoint_is_refused() {
+    let dir = scratch("fresh");
+    let (folder, _) = check_and_run(&dir, "ring", CASE, "ring: vpm");
+    assert!(folder.join("particles_00004.vtk").exists());
+    let checkpoint = folder.join("checkpoint.bin");
+    let mut bytes = std::fs::read(&checkpoint).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x10;
+    std::fs::write(&checkpoint, &bytes).unwrap();
+    let case = dir.join("ring.toml");
+    std::fs::write(&case, CASE.replace("steps = 4", "steps = 6")).unwrap();
+    let o = propwake()
+        .args(["run", "--resume", "--out"])
+        .arg(dir.join("out"))
+        .arg(&case)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("checksum does not match"), "{err}");
+    let shorter = CASE
+        .replace("steps = 4", "steps = 3")
+        .replace("output_every = 2", "output_every = 3");
+    check_and_run(&dir, "ring", &shorter, "ring: vpm");
+    let frames: Vec<String> = std::fs::read_dir(&folder)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("particles_"))
+        .collect();
+    let mut frames = frames;
+    frames.sort();
+    assert_eq!(frames, ["particles_00000.vtk", "particles_00003.vtk"]);
+}
+
+/// A run whose deletion plane removes every particle stops with the key named (not a hint at
+/// the time step, which is for blow-ups), and does not go on with an empty scene.
+#[test]
+fn deleting_every_particle_stops_the_run_with_the_key_named() {
+    let dir = scratch("deleted");
+    let case = dir.join("ring.toml");
+    std::fs::write(&case, CASE.replace("h_m = 0.1", "h_m = 0.1\ndelete_behind_m = -5.0")).unwrap();
+    let o = propwake()
+        .arg("run")
+        .arg(&case)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("delete_behind_m"), "{err}");
+    assert!(!err.contains("smaller dt_s"), "{err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/ring/summary.json")).unwrap()).unwrap();
+    assert!(
+        summary["stopped"]
+            .as_str()
+            .is_some_and(|s| s.contains("every particle was deleted")),
+        "{summary}"
+    );
+}
+
 /// A fixed FMM setting is checked like every other key.
 #[test]
 fn a_fixed_fmm_setting_is_validated() {

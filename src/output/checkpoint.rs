@@ -21,8 +21,17 @@ use serde::{Deserialize, Serialize};
 use crate::case::VpmCase;
 use crate::output::write_atomic;
 
-/// The version of the checkpoint format; a file of another version is refused.
-pub const FORMAT_VERSION: u32 = 1;
+/// The version of the checkpoint format; a file of another version is refused. Version 2 appends
+/// a checksum of the encoded state.
+pub const FORMAT_VERSION: u32 = 2;
+
+/// FNV-1a, 64 bits: the fingerprint's hash and the file's checksum (a damaged or edited file, not
+/// an adversary, is what it guards against).
+fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
+    bytes.into_iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
 
 /// The state of a particle-method run after `step` steps.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -111,9 +120,7 @@ pub fn fingerprint(case: &VpmCase) -> u64 {
     c.steps = 0;
     c.output_every = 0;
     c.dt = 0.0;
-    format!("{c:?}").bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
+    fnv1a(format!("{c:?}").bytes())
 }
 
 impl Checkpoint {
@@ -126,8 +133,10 @@ impl Checkpoint {
             path: path.to_path_buf(),
             source,
         };
-        let bytes = bincode::serde::encode_to_vec(self, bincode::config::standard())
+        let mut bytes = bincode::serde::encode_to_vec(self, bincode::config::standard())
             .map_err(|e| io(std::io::Error::other(e.to_string())))?;
+        let checksum = fnv1a(bytes.iter().copied());
+        bytes.extend_from_slice(&checksum.to_le_bytes());
         write_atomic(path, &bytes).map_err(io)
     }
 
@@ -144,10 +153,25 @@ impl Checkpoint {
             path: path.to_path_buf(),
             message,
         };
-        let (c, used): (Checkpoint, usize) = bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
+        let sealed = bytes
+            .split_last_chunk::<8>()
+            .filter(|(state, checksum)| u64::from_le_bytes(**checksum) == fnv1a(state.iter().copied()));
+        let Some((state, _)) = sealed else {
+            // An older format has no checksum: its leading field, the version, gives the reason.
+            let version: Result<(u32, usize), _> =
+                bincode::serde::decode_from_slice(&bytes, bincode::config::standard());
+            return Err(match version {
+                Ok((found, _)) if found < FORMAT_VERSION => CheckpointError::Version {
+                    path: path.to_path_buf(),
+                    found,
+                },
+                _ => corrupt("its checksum does not match: the file was damaged, truncated or edited".into()),
+            });
+        };
+        let (c, used): (Checkpoint, usize) = bincode::serde::decode_from_slice(state, bincode::config::standard())
             .map_err(|e| corrupt(e.to_string()))?;
-        if used != bytes.len() {
-            return Err(corrupt(format!("{} bytes after the checkpoint", bytes.len() - used)));
+        if used != state.len() {
+            return Err(corrupt(format!("{} bytes after the checkpoint", state.len() - used)));
         }
         if c.version != FORMAT_VERSION {
             return Err(CheckpointError::Version {
@@ -163,6 +187,12 @@ impl Checkpoint {
         let n = c.x.len();
         if c.alpha.len() != n || c.volume.len() != n || c.step_times.len() != c.step {
             return Err(corrupt("its arrays have inconsistent lengths".into()));
+        }
+        if c.sigma.to_bits() != case.sigma.to_bits() {
+            return Err(corrupt(format!(
+                "its particles' core size σ = {:e} m is not the case's {:e} m",
+                c.sigma, case.sigma
+            )));
         }
         Ok(c)
     }

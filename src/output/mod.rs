@@ -23,6 +23,7 @@ pub struct RunSummary {
 }
 
 /// Writes `bytes` to `path` atomically (`path.tmp`, fsync, rename); creates the parent folder.
+/// On failure the temporary file is removed, and `path` is as it was.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
@@ -30,10 +31,35 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = std::path::PathBuf::from(tmp);
-    {
+    let written = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if written.is_err() {
+        // Best effort: the error to report is the write's, not the clean-up's.
+        let _ = std::fs::remove_file(&tmp);
     }
-    std::fs::rename(&tmp, path)
+    written
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A failed write leaves neither a `.tmp` file nor a changed target (here the target is a
+    /// folder, so the rename fails after the temporary file was written).
+    #[test]
+    fn a_failed_write_leaves_no_temporary_file() {
+        let dir = std::env::temp_dir().join(format!("propwake-atomic-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let target = dir.join("summary.json");
+        std::fs::create_dir_all(&target).unwrap();
+        assert!(write_atomic(&target, b"{}").is_err());
+        assert!(target.is_dir() && !dir.join("summary.json.tmp").exists());
+        write_atomic(&dir.join("ok.json"), b"{}").unwrap();
+        assert_eq!(std::fs::read(dir.join("ok.json")).unwrap(), b"{}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -63,6 +63,48 @@ impl Ring {
         self.circulation / (2.0 * TAU * self.radius) * ((8.0 * self.radius / self.sigma_eff()).ln() - 0.904539)
     }
 
+    /// About how many particles [`Ring::add_to`] appends: n_φ times the lattice points of the
+    /// sampled cross-section (π (3σ_c/h)², one without a core), in f64 so that any input is safe.
+    pub fn particle_count(&self) -> f64 {
+        let n_phi = (TAU * self.radius / self.h).round().max(3.0);
+        let reach = self.cutoff * self.core / self.h;
+        n_phi * (std::f64::consts::PI * reach * reach).max(1.0)
+    }
+
+    /// The angle (rad, up to 2π) that the ring's sampled torus (radius R, tube 3σ_c) spans about
+    /// the line through `origin` along the unit `axis`: 2π less the widest gap between the angles
+    /// of 64 × 16 points on it (2π when a point lies on the line).
+    pub fn angular_span(&self, axis: Vec3, origin: Vec3) -> f64 {
+        let ring_axis = self.axis.normalize();
+        let e1 = ring_axis
+            .cross(&if ring_axis.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() })
+            .normalize();
+        let e2 = ring_axis.cross(&e1);
+        let f1 = axis
+            .cross(&if axis.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() })
+            .normalize();
+        let f2 = axis.cross(&f1);
+        let tube = self.cutoff * self.core + self.sigma;
+        let mut angles = Vec::with_capacity(64 * 16);
+        for k in 0..64 {
+            let phi = TAU * k as f64 / 64.0;
+            let e_r = e1 * phi.cos() + e2 * phi.sin();
+            for m in 0..16 {
+                let psi = TAU * m as f64 / 16.0;
+                let x = self.centre + e_r * (self.radius + tube * psi.cos()) + ring_axis * (tube * psi.sin()) - origin;
+                let (a, b) = (x.dot(&f1), x.dot(&f2));
+                if a.hypot(b) <= 1e-12 * x.norm() {
+                    return TAU;
+                }
+                angles.push(b.atan2(a));
+            }
+        }
+        angles.sort_by(f64::total_cmp);
+        let wrap = angles[0] + TAU - angles[angles.len() - 1];
+        let gap = angles.windows(2).map(|w| w[1] - w[0]).fold(wrap, f64::max);
+        TAU - gap
+    }
+
     /// Appends the ring's particles to `p` (whose σ is used).
     pub fn add_to(&self, p: &mut Particles) -> Result<(), VpmError> {
         if !(self.h > 0.0 && self.radius > 0.0 && self.core >= 0.0 && self.h.is_finite()) {

@@ -53,6 +53,9 @@ pub enum RunError {
 
 pub use crate::output::RunSummary;
 
+/// A redistribution that drops more than this fraction of Σ|α| is reported as a warning.
+const DROPPED_WARNING: f64 = 0.01;
+
 fn write(path: PathBuf, bytes: &[u8]) -> Result<(), RunError> {
     write_atomic(&path, bytes).map_err(|source| RunError::Output { path, source })
 }
@@ -72,19 +75,54 @@ pub fn run(case: &VpmCase, out_root: &Path, progress: impl FnMut(&str)) -> Resul
         step: 0,
         t: 0.0,
         csv: format!("step,{}\n0,{}\n", Diagnostics::CSV_HEADER, d.csv_row()),
-        step_times: Vec::with_capacity(case.steps),
+        // Bounded: `steps` may be large (a run meant to be stopped and resumed).
+        step_times: Vec::with_capacity(case.steps.min(1 << 16)),
         warnings: Vec::new(),
         remeshes: Vec::new(),
         time_split_s: [0.0; 3],
         elapsed_s: 0.0,
     };
+    let dir = out_root.join(&case.name);
+    remove_stale_outputs(&dir)?;
+    // Written now so that an output folder that cannot be written fails before the first step.
+    write(dir.join("diagnostics.csv"), state.csv.as_bytes())?;
     if case.output_every > 0 {
         write(
-            out_root.join(&case.name).join("particles_00000.vtk"),
+            dir.join("particles_00000.vtk"),
             vtk::particles(&state.p, 0.0).as_bytes(),
         )?;
     }
     run_from(case, out_root, state, progress)
+}
+
+/// Removes what an earlier run of the case left in `dir` that this run may not overwrite: its VTK
+/// frames (a shorter run, or one with another `output_every`, would leave valid-looking frames of
+/// the old run beside its own), its summary and its checkpoint. Only the files a run writes are
+/// touched.
+fn remove_stale_outputs(dir: &Path) -> Result<(), RunError> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(source) => {
+            return Err(RunError::Output {
+                path: dir.to_path_buf(),
+                source,
+            });
+        }
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        let frame = name
+            .strip_prefix("particles_")
+            .and_then(|rest| rest.strip_suffix(".vtk"))
+            .is_some_and(|digits| !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit()));
+        if frame || name == "summary.json" || name == "checkpoint.bin" {
+            let path = entry.path();
+            std::fs::remove_file(&path).map_err(|source| RunError::Output { path, source })?;
+        }
+    }
+    Ok(())
 }
 
 /// Continues the run of `case` from the checkpoint in `out_root/<case name>/` up to the case's
@@ -194,6 +232,7 @@ fn run_from(
         )
     };
     let mut failure = None;
+    let mut fmm_warned = false;
     // The state before the step, for the checkpoint of a step that fails (the guard judges the
     // particles after a step, and a blown-up state is no place to resume from).
     let mut before_step = st.p.clone();
@@ -210,8 +249,13 @@ fn run_from(
             Ok(r) => r,
             Err(e) => {
                 std::mem::swap(&mut st.p, &mut before_step);
+                // A smaller step helps a blow-up or a refused step, not an input the engine rejects.
+                let hint = match e {
+                    VpmError::BlowUp { .. } | VpmError::TimeStepTooLarge { .. } => " (resume with a smaller dt_s)",
+                    _ => "",
+                };
                 progress(&format!(
-                    "step {k} failed; the state after step {} is in {} (resume with a smaller dt_s)",
+                    "step {k} failed; the state after step {} is in {}{hint}",
                     st.step,
                     checkpoint::path_in(&dir).display()
                 ));
@@ -224,6 +268,15 @@ fn run_from(
         let before = p.len();
         p.retain(|x, _, _| (x - origin).dot(&axis) <= case.delete_behind);
         let mut changed = p.len() < before;
+        if p.is_empty() {
+            failure = Some(VpmError::InvalidSetting {
+                what: "delete_behind_m (every particle was deleted)",
+                value: case.delete_behind,
+                hint: "an axial coordinate behind the scene's particles",
+            });
+            std::mem::swap(&mut st.p, &mut before_step);
+            break;
+        }
         if let Some(r) = case.remesh
             && k % r.every == 0
         {
@@ -235,13 +288,36 @@ fn run_from(
                 json!({"step": k, "redistributed": rep.redistributed, "created": rep.created,
                                     "dropped_fraction": rep.dropped_fraction}),
             );
+            if rep.dropped_fraction > DROPPED_WARNING {
+                let w = format!(
+                    "step {k}: the redistribution dropped {:.2} % of Σ|α| below remesh_threshold = {} (lower it)",
+                    100.0 * rep.dropped_fraction,
+                    r.threshold
+                );
+                progress(&format!("warning: {w}"));
+                st.warnings.push(w);
+            }
             changed = true;
         }
         if changed {
             d = Diagnostics::of(p, stepper.t);
         }
         st.csv.push_str(&format!("{k},{}\n", d.csv_row()));
-        for w in report.warnings {
+        let mut warnings = report.warnings;
+        if let Some(est) = rhs.last_stats().and_then(|s| s.estimate)
+            && !est.met
+            && !fmm_warned
+        {
+            fmm_warned = true;
+            warnings.push(format!(
+                "step {k}: the FMM's sampled error (u {:.2e}, ∇u {:.2e}, 0 when not computed) is above fmm_tolerance = {:e}; \
+                 results are less accurate than asked (not repeated for later steps)",
+                est.err_u,
+                est.err_gradu.unwrap_or(0.0),
+                case.fmm_tolerance
+            ));
+        }
+        for w in warnings {
             progress(&format!("warning: {w}"));
             st.warnings.push(w);
         }
