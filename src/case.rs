@@ -35,7 +35,13 @@
 //! rotational = 3
 //! axis = [0.0, 0.0, 1.0]
 //! ```
-
+//!
+//! Checked before any particle is made: `name` (if given) is one folder name, so the outputs stay
+//! in `out/<name>/`; `[x, y, z]` keys take exactly three numbers, directions of any scale; each
+//! ring's sampled core (3σ_c) fits inside its radius and, with images, the ring inside one sector
+//! of 360°/Z (its copies would overlap it); the scene has at most 3·10⁷ particles (about
+//! (2πR/h)·π(3σ_c/h)² per ring) and Z × that at most 3·10⁸ sources, Z ≤ 1000; `fmm_tolerance` is
+//! at least 1e-12 (what orders up to 20 reach in f64).
 //!
 //! A panel-method case (`method = "bem"`: the propeller in open water, DESIGN §5.2); file paths
 //! are relative to the case file:
