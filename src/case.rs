@@ -972,12 +972,12 @@ impl VpmCase {
                 ));
             }
             let mut ring = Ring::with_effective_core(radius, r.circulation_m2_s, core, sigma, h);
-            if ring.cutoff * ring.core >= radius {
+            if ring.cutoff * ring.core >= radius || core >= radius {
                 return Err(bad(
                     &key("core_m"),
                     core.to_string(),
-                    "a core whose sampled cross-section (3 σ_c, σ_c² = core_m² − σ²) fits inside the \
-                     ring radius",
+                    "a core smaller than the ring radius, whose sampled cross-section (3 σ_c, σ_c² = \
+                     core_m² − σ²) fits inside it",
                 ));
             }
             ring.centre = finite3(&key("centre_m"), r.centre_m)?;
