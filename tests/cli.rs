@@ -278,6 +278,18 @@ fn deleting_every_particle_stops_the_run_with_the_key_named() {
             .is_some_and(|s| s.contains("every particle was deleted")),
         "{summary}"
     );
+    // Its checkpoint is the consistent state before that step: resuming reads it and stops again.
+    let o = propwake()
+        .args(["run", "--resume", "--out"])
+        .arg(dir.join("out"))
+        .arg(&case)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("every particle was deleted"),
+        "{err}"
+    );
 }
 
 /// A fixed FMM setting is checked like every other key.

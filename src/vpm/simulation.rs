@@ -232,7 +232,7 @@ fn run_from(
         )
     };
     let mut failure = None;
-    let mut fmm_warned = false;
+    let (mut fmm_warned, mut dropped_warned) = (false, false);
     // The state before the step, for the checkpoint of a step that fails (the guard judges the
     // particles after a step, and a blown-up state is no place to resume from).
     let mut before_step = st.p.clone();
@@ -275,6 +275,7 @@ fn run_from(
                 hint: "an axial coordinate behind the scene's particles",
             });
             std::mem::swap(&mut st.p, &mut before_step);
+            st.step_times.pop();
             break;
         }
         if let Some(r) = case.remesh
@@ -288,9 +289,11 @@ fn run_from(
                 json!({"step": k, "redistributed": rep.redistributed, "created": rep.created,
                                     "dropped_fraction": rep.dropped_fraction}),
             );
-            if rep.dropped_fraction > DROPPED_WARNING {
+            if rep.dropped_fraction > DROPPED_WARNING && !dropped_warned {
+                dropped_warned = true;
                 let w = format!(
-                    "step {k}: the redistribution dropped {:.2} % of Σ|α| below remesh_threshold = {} (lower it)",
+                    "step {k}: the redistribution dropped {:.2} % of Σ|α| below remesh_threshold = {} (lower \
+                     it; not repeated for later redistributions)",
                     100.0 * rep.dropped_fraction,
                     r.threshold
                 );
