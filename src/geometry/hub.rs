@@ -44,6 +44,16 @@ impl Hub {
     /// # Errors
     /// [`GeometryError`] naming the file and the line.
     pub fn nose_from_table(path: &Path, base_x: f64) -> Result<Vec<(f64, f64)>, GeometryError> {
+        Self::nose_from_scaled_table(path, base_x, 1.0)
+    }
+
+    /// [`Hub::nose_from_table`] of the geometrically similar cap whose lengths are `scale` times
+    /// the table's (the blade table's [`crate::geometry::propeller::BladeTable::scale`], so that
+    /// the cap keeps fitting the root); `base_x` is not scaled.
+    ///
+    /// # Errors
+    /// As [`Hub::nose_from_table`].
+    pub fn nose_from_scaled_table(path: &Path, base_x: f64, scale: f64) -> Result<Vec<(f64, f64)>, GeometryError> {
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| GeometryError::Unreadable {
             path: name.clone(),
@@ -81,7 +91,7 @@ impl Hub {
                     .filter(|v| v.is_finite())
                     .ok_or_else(|| format(format!("line {}: column `{}` is not a number", number + 1, columns[c])))
             };
-            nose.push((base_x - 1e-3 * value(cx)?, 1e-3 * value(cr)?));
+            nose.push((base_x - 1e-3 * value(cx)? * scale, 1e-3 * value(cr)? * scale));
         }
         let ordered = nose.windows(2).all(|w| w[1].0 < w[0].0 && w[1].1 <= w[0].1);
         if nose.len() < 2 || !ordered || nose.iter().any(|p| p.1 < 0.0) {
@@ -273,6 +283,17 @@ mod tests {
         for x in outside {
             let s = solid_angle_sum(&mesh, x);
             assert!(s.abs() < 2e-3, "outside {x:?}: {s}");
+        }
+    }
+
+    /// With the blade scaled to another diameter, its nose cap follows (its base stays put).
+    #[test]
+    fn a_scaled_cap_scales_its_profile() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("validation/data/pptc_vp1304_hubcap_openwater.csv");
+        let cap = Hub::nose_from_table(&path, -0.025).unwrap();
+        let half = Hub::nose_from_scaled_table(&path, -0.025, 0.5).unwrap();
+        for (a, b) in cap.iter().zip(&half) {
+            assert!((b.1 - 0.5 * a.1).abs() < 1e-15 && (b.0 + 0.025 - 0.5 * (a.0 + 0.025)).abs() < 1e-15);
         }
     }
 

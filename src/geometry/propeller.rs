@@ -60,6 +60,9 @@ pub enum GeometryError {
 pub struct BladeTable {
     /// Propeller radius R.
     pub radius: f64,
+    /// The factor the table's lengths were multiplied by: D / D_table, the asked diameter over
+    /// the tabulated propeller's (1 for the tabulated propeller itself).
+    pub scale: f64,
     /// r/R of the stations (increasing).
     pub r_r: Vec<f64>,
     /// Chord c.
@@ -76,13 +79,47 @@ pub struct BladeTable {
     pub camber: Vec<f64>,
 }
 
+/// The largest thickness/chord ratio a station may have: beyond it the "section" is a strut, not
+/// a blade section (propeller roots have t/c ≈ 0.2–0.3; the PPTC's is 0.30).
+pub const MAX_THICKNESS_RATIO: f64 = 0.5;
+
+/// The largest |camber|/chord ratio a station may have (propeller sections have f/c ≲ 0.05).
+pub const MAX_CAMBER_RATIO: f64 = 0.25;
+
+/// How far the stations' diameters 2 r_mm / r_R may differ from the outermost station's
+/// (relative): the table prints r_mm to three decimals (≤ 2e-5 of the PPTC's radii), so a larger
+/// difference is a table whose r_R and r_mm columns disagree.
+const DIAMETER_AGREEMENT: f64 = 1e-3;
+
+/// The columns [`BladeTable::load`] reads, in the order of a row's values.
+const COLUMNS: [&str; 8] = [
+    "r_R",
+    "r_mm",
+    "c_mm",
+    "P_mm",
+    "skew_deg_from_PFF",
+    "rake_mm_PFF",
+    "tmax_mm",
+    "fmax_mm",
+];
+
 impl BladeTable {
-    /// Reads a table in the columns of `pptc_vp1304_geometry.csv` (r_R, c_mm, P_mm,
-    /// skew_deg_from_PFF, rake_mm_PFF, tmax_mm, fmax_mm; `#` lines are comments), with the
-    /// propeller radius `radius` (m).
+    /// Reads a table in the columns of `pptc_vp1304_geometry.csv` (r_R, r_mm, c_mm, P_mm,
+    /// skew_deg_from_PFF, rake_mm_PFF, tmax_mm, fmax_mm; `#` lines are comments) for a propeller
+    /// of radius `radius` (m).
+    ///
+    /// The table describes one propeller of diameter D_table = 2 r_mm / r_R (taken at the
+    /// outermost station, whose printed r_mm is the most precise; every station must agree to
+    /// 0.1 %). A `radius` other than D_table / 2 gives the geometrically similar propeller: every
+    /// tabulated length (chord, pitch, rake, thickness, camber) is multiplied by
+    /// [`BladeTable::scale`] = 2 `radius` / D_table, angles and r/R are kept. At the tabulated
+    /// diameter the scale is exactly 1 and the lengths are the table's.
     ///
     /// # Errors
-    /// [`GeometryError`] naming the file, the column and the line.
+    /// [`GeometryError`] naming the file, the column and the line or station: a missing column,
+    /// a cell that is not a number, stations whose r/R do not increase, an r_mm column that
+    /// disagrees with r_R, a chord or pitch ≤ 0, a thickness < 0, or a section thicker than
+    /// [`MAX_THICKNESS_RATIO`] or more cambered than [`MAX_CAMBER_RATIO`] of its chord.
     pub fn load(path: &Path, radius: f64) -> Result<Self, GeometryError> {
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| GeometryError::Unreadable {
@@ -93,84 +130,43 @@ impl BladeTable {
     }
 
     fn parse(text: &str, radius: f64) -> Result<Self, String> {
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim_start().starts_with('#') && !l.trim().is_empty());
-        let (_, header) = lines.next().ok_or("no header row")?;
-        let columns: Vec<&str> = header.split(',').map(str::trim).collect();
-        let col = |name: &str| {
-            columns
-                .iter()
-                .position(|c| *c == name)
-                .ok_or(format!("missing column `{name}` (have: {})", columns.join(", ")))
-        };
-        let ids = [
-            col("r_R")?,
-            col("c_mm")?,
-            col("P_mm")?,
-            col("skew_deg_from_PFF")?,
-            col("rake_mm_PFF")?,
-            col("tmax_mm")?,
-            col("fmax_mm")?,
-        ];
-        let mut t = Self {
-            radius,
-            r_r: vec![],
-            chord: vec![],
-            pitch: vec![],
-            skew: vec![],
-            rake: vec![],
-            thickness: vec![],
-            camber: vec![],
-        };
-        for (number, line) in lines {
-            let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-            let value = |k: usize| -> Result<f64, String> {
-                let cell = cells
-                    .get(ids[k])
-                    .ok_or(format!("line {}: too few columns", number + 1))?;
-                cell.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or(format!(
-                    "line {}: column `{}` = `{cell}` is not a number",
-                    number + 1,
-                    columns[ids[k]]
-                ))
-            };
-            t.r_r.push(value(0)?);
-            t.chord.push(value(1)? * 1e-3);
-            t.pitch.push(value(2)? * 1e-3);
-            t.skew.push(value(3)?.to_radians());
-            t.rake.push(value(4)? * 1e-3);
-            t.thickness.push(value(5)? * 1e-3);
-            t.camber.push(value(6)? * 1e-3);
-        }
-        if t.r_r.len() < 2 || t.r_r.windows(2).any(|w| !(w[1] > w[0])) {
-            return Err("r_R must hold at least two increasing stations".into());
-        }
         if !(radius.is_finite() && radius > 0.0) {
             return Err(format!("the propeller radius must be a length > 0 (got {radius} m)"));
         }
-        for (name, column, strictly) in [
-            ("c_mm", &t.chord, true),
-            ("P_mm", &t.pitch, true),
-            ("tmax_mm", &t.thickness, false),
-        ] {
-            if let Some(k) = column
-                .iter()
-                .position(|&v| if strictly { !(v > 0.0) } else { !(v >= 0.0) })
-            {
-                return Err(format!(
-                    "column `{name}` must be {} (station {}, r/R = {})",
-                    if strictly { "> 0" } else { "≥ 0" },
-                    k + 1,
-                    t.r_r[k]
-                ));
-            }
+        let (lines, rows) = read_rows(text)?;
+        check_stations(&lines, &rows)?;
+        let outer = rows[rows.len() - 1];
+        let d_table_mm = 2.0 * outer[1] / outer[0];
+        if let Some(k) = rows
+            .iter()
+            .position(|row| !((2.0 * row[1] / row[0] / d_table_mm - 1.0).abs() <= DIAMETER_AGREEMENT))
+        {
+            return Err(format!(
+                "column `r_mm` = {} at station {} (line {}, r/R = {}) is not r/R times the radius \
+                 {} mm of the outermost station: r_R and r_mm must describe one propeller",
+                rows[k][1],
+                k + 1,
+                lines[k],
+                rows[k][0],
+                0.5 * d_table_mm
+            ));
         }
-        if let Some(k) = t.r_r.iter().position(|&r| !(r > 0.0 && r <= 1.0)) {
-            return Err(format!("column `r_R` must lie in (0, 1] (station {})", k + 1));
-        }
-        Ok(t)
+        // 2R in mm over the table's diameter: exactly 1 at the tabulated diameter (both are the
+        // same binary number), so the lengths below are then the table's bit for bit.
+        let scale = 2.0 * radius * 1e3 / d_table_mm;
+        let column = |c: usize, unit: f64| -> Vec<f64> { rows.iter().map(|row| row[c] * unit).collect() };
+        let length = |c: usize| -> Vec<f64> { rows.iter().map(|row| row[c] * 1e-3 * scale).collect() };
+        Ok(Self {
+            radius,
+            scale,
+            r_r: column(0, 1.0),
+            chord: length(2),
+            pitch: length(3),
+            skew: rows.iter().map(|row| row[4].to_radians()).collect(),
+            rake: length(5),
+            thickness: length(6),
+            camber: length(7),
+        })
     }
 
     /// A column interpolated at r/R (monotone cubic).
@@ -195,6 +191,90 @@ impl BladeTable {
     }
 }
 
+/// The header's [`COLUMNS`] and each data row's values in that order, with the row's line number
+/// (from 1).
+fn read_rows(text: &str) -> Result<(Vec<usize>, Vec<[f64; 8]>), String> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim_start().starts_with('#') && !l.trim().is_empty());
+    let (_, header) = lines.next().ok_or("no header row")?;
+    let columns: Vec<&str> = header.split(',').map(str::trim).collect();
+    let mut ids = [0; 8];
+    for (id, name) in ids.iter_mut().zip(COLUMNS) {
+        *id = columns
+            .iter()
+            .position(|c| *c == name)
+            .ok_or(format!("missing column `{name}` (have: {})", columns.join(", ")))?;
+    }
+    let (mut numbers, mut rows) = (Vec::new(), Vec::new());
+    for (number, line) in lines {
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        let mut row = [0.0; 8];
+        for (value, &id) in row.iter_mut().zip(&ids) {
+            let cell = cells.get(id).ok_or(format!("line {}: too few columns", number + 1))?;
+            *value = cell.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or(format!(
+                "line {}: column `{}` = `{cell}` is not a number",
+                number + 1,
+                columns[id]
+            ))?;
+        }
+        numbers.push(number + 1);
+        rows.push(row);
+    }
+    Ok((numbers, rows))
+}
+
+/// Checks the stations `rows` (read from the lines `lines`): r/R increasing in (0, 1], r_mm,
+/// chord and pitch > 0, thickness ≥ 0, and thickness and camber within [`MAX_THICKNESS_RATIO`]
+/// and [`MAX_CAMBER_RATIO`] of the chord.
+fn check_stations(lines: &[usize], rows: &[[f64; 8]]) -> Result<(), String> {
+    if rows.len() < 2 {
+        return Err(format!("r_R must hold at least two stations (found {})", rows.len()));
+    }
+    if let Some(k) = (1..rows.len()).find(|&k| !(rows[k][0] > rows[k - 1][0])) {
+        return Err(format!(
+            "column `r_R` must increase down the table: station {} (line {}) has r/R = {} after {} \
+             (line {})",
+            k + 1,
+            lines[k],
+            rows[k][0],
+            rows[k - 1][0],
+            lines[k - 1]
+        ));
+    }
+    let at = |k: usize| format!("station {}, line {}, r/R = {}", k + 1, lines[k], rows[k][0]);
+    if let Some(k) = rows.iter().position(|row| !(row[0] > 0.0 && row[0] <= 1.0)) {
+        return Err(format!("column `r_R` must lie in (0, 1] ({})", at(k)));
+    }
+    for (c, strictly) in [(1, true), (2, true), (3, true), (6, false)] {
+        if let Some(k) = rows
+            .iter()
+            .position(|row| if strictly { !(row[c] > 0.0) } else { !(row[c] >= 0.0) })
+        {
+            let bound = if strictly { "> 0" } else { "≥ 0" };
+            return Err(format!("column `{}` must be {bound} ({})", COLUMNS[c], at(k)));
+        }
+    }
+    for (c, most, what) in [
+        (6, MAX_THICKNESS_RATIO, "thickness/chord t/c"),
+        (7, MAX_CAMBER_RATIO, "|camber|/chord f/c"),
+    ] {
+        if let Some(k) = rows.iter().position(|row| !(row[c].abs() / row[2] <= most)) {
+            return Err(format!(
+                "column `{}` = {} mm against `c_mm` = {} mm gives a {what} of {:.3} ({}): not a \
+                 blade section (at most {most})",
+                COLUMNS[c],
+                rows[k][c],
+                rows[k][2],
+                rows[k][c].abs() / rows[k][2],
+                at(k)
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The section's half thickness closed at the trailing edge: y_t(x) − y_t(1)·((x − ½)/½)² aft of
 /// mid-chord, so that a finite trailing-edge thickness (NACA 66 (mod): 0.0333 t) tapers to zero
 /// with the contour's slope continuous at mid-chord and the maximum (ahead of it) unchanged.
@@ -202,6 +282,12 @@ fn closed_half_thickness<S: Section>(section: &S, xc: f64, tc: f64) -> f64 {
     let ramp = ((xc - 0.5) / 0.5).clamp(0.0, 1.0);
     section.half_thickness(xc, tc) - section.half_thickness(1.0, tc) * ramp * ramp
 }
+
+/// Radii at which [`Blade::first_overlap`] looks for intersecting neighbours.
+pub const OVERLAP_RADII: usize = 64;
+
+/// Chordwise points at which [`Blade::first_overlap`] compares neighbouring sections.
+pub const OVERLAP_CHORD_POINTS: usize = 200;
 
 /// A blade to mesh.
 #[derive(Clone, Copy, Debug)]
@@ -241,6 +327,38 @@ impl<S: Section> Blade<'_, S> {
         let arc = -r * skew - s * c_phi - offset * s_phi;
         let theta = arc / r;
         Vec3::new(x, r * theta.cos(), r * theta.sin())
+    }
+
+    /// The first r/R (from the root to the tip cut, at [`OVERLAP_RADII`] radii) where the blade
+    /// and its neighbour in a propeller of `blades` blades intersect, if they do.
+    ///
+    /// On the cylinder of radius r unrolled into a plane, the neighbour (a turn 2π/Z ahead) is
+    /// the same section moved by a = 2πr/Z along the rotation: a sin φ toward the face (normal to
+    /// the nose–tail line of pitch angle φ) and s = a cos φ toward the leading edge. With y_c
+    /// and y_t the camber and half thickness, the neighbour's back meets the blade's face where
+    /// a sin φ < y_c(ξ + s) − y_c(ξ) + y_t(ξ + s) + y_t(ξ) for a chordwise ξ that both sections
+    /// cover (ξ and ξ + s in [0, c]); checked at [`OVERLAP_CHORD_POINTS`] points.
+    pub fn first_overlap(&self, blades: usize) -> Option<f64> {
+        use std::f64::consts::TAU;
+        let t = self.table;
+        let (r_h, r_t) = (t.r_r[0], self.tip);
+        (0..=OVERLAP_RADII)
+            .map(|k| r_h + (r_t - r_h) * k as f64 / OVERLAP_RADII as f64)
+            .find(|&r_r| {
+                let r = r_r * t.radius;
+                let c = t.at(&t.chord, r_r);
+                let phi = (t.at(&t.pitch, r_r) / (TAU * r)).atan();
+                let (tc, fc) = (t.at(&t.thickness, r_r) / c, t.at(&t.camber, r_r) / c);
+                let a = TAU * r / blades as f64;
+                let (gap, shift) = (a * phi.sin() / c, a * phi.cos() / c);
+                let upper = |xc: f64| self.section.camber(xc, fc) + closed_half_thickness(self.section, xc, tc);
+                let lower = |xc: f64| self.section.camber(xc, fc) - closed_half_thickness(self.section, xc, tc);
+                shift < 1.0
+                    && (0..=OVERLAP_CHORD_POINTS).any(|i| {
+                        let xc = (1.0 - shift) * i as f64 / OVERLAP_CHORD_POINTS as f64;
+                        upper(xc + shift) - gap > lower(xc)
+                    })
+            })
     }
 
     /// The points around the section at r/R = `r_r` as the mesh takes them: `2·n_half + 1` from the
@@ -343,22 +461,122 @@ mod tests {
 
     #[test]
     fn bad_tables_name_the_column_and_line() {
-        let err = BladeTable::parse("r_R,c_mm\n0.3,45\n", 0.125).unwrap_err();
+        let err = BladeTable::parse("r_R,r_mm,c_mm\n0.3,37.5,45\n", 0.125).unwrap_err();
         assert!(err.contains("missing column `P_mm`"), "{err}");
-        let header = "r_R,c_mm,P_mm,skew_deg_from_PFF,rake_mm_PFF,tmax_mm,fmax_mm";
         let err = BladeTable::parse(
-            &format!("{header}\n0.3,45,350,1,0,13,0.7\n0.4,x,350,1,0,13,0.7\n"),
+            &format!("{HEADER}\n0.3,37.5,45,350,1,0,13,0.7\n0.4,50,x,350,1,0,13,0.7\n"),
             0.125,
         )
         .unwrap_err();
         assert!(err.contains("line 3") && err.contains("c_mm"), "{err}");
         let err = BladeTable::parse(
-            &format!("{header}\n0.3,45,350,1,0,13,0.7\n0.4,-1,350,1,0,13,0.7\n"),
+            &format!("{HEADER}\n0.3,37.5,45,350,1,0,13,0.7\n0.4,50,-1,350,1,0,13,0.7\n"),
             0.125,
         )
         .unwrap_err();
         assert!(err.contains("`c_mm` must be > 0") && err.contains("station 2"), "{err}");
         assert!(BladeTable::load(Path::new("/nonexistent.csv"), 0.125).is_err());
+    }
+
+    const HEADER: &str = "r_R,r_mm,c_mm,P_mm,skew_deg_from_PFF,rake_mm_PFF,tmax_mm,fmax_mm";
+
+    /// Audit finding 5: a repeated r/R was reported as "at least two increasing stations" in a
+    /// table of twelve; the message names the row that does not increase.
+    #[test]
+    fn a_repeated_station_is_named() {
+        let err = BladeTable::parse(
+            &format!(
+                "{HEADER}\n0.3,37.5,45,350,1,0,13,0.7\n0.4,50,50,350,1,0,12,0.7\n0.4,50,50,350,1,0,12,0.7\n\
+                 1.0,125,25,300,1,0,1,0.2\n"
+            ),
+            0.125,
+        )
+        .unwrap_err();
+        assert!(
+            err.contains("`r_R` must increase") && err.contains("station 3 (line 4) has r/R = 0.4 after 0.4"),
+            "{err}"
+        );
+        let one = BladeTable::parse(&format!("{HEADER}\n0.3,37.5,45,350,1,0,13,0.7\n"), 0.125).unwrap_err();
+        assert!(one.contains("at least two stations (found 1)"), "{one}");
+    }
+
+    /// Audit finding 4: `tmax_mm = 1000` (t/c = 22) was meshed and gave K_T = −3519; a section
+    /// thicker than half its chord, or cambered by more than a quarter, is refused with its
+    /// column and station.
+    #[test]
+    fn sections_that_are_not_blade_sections_are_refused() {
+        let table = |t: &str, f: &str| {
+            BladeTable::parse(
+                &format!("{HEADER}\n0.3,37.5,45,350,1,0,13,0.7\n1.0,125,25,300,1,0,{t},{f}\n"),
+                0.125,
+            )
+        };
+        let thick = table("1000", "0.2").unwrap_err();
+        assert!(
+            thick.contains("`tmax_mm` = 1000") && thick.contains("t/c of 40.000") && thick.contains("station 2"),
+            "{thick}"
+        );
+        let cambered = table("1", "-10").unwrap_err();
+        assert!(
+            cambered.contains("`fmax_mm` = -10") && cambered.contains("f/c of 0.400"),
+            "{cambered}"
+        );
+        // At the bounds themselves the table is accepted.
+        assert!(table("12.5", "6.25").is_ok());
+    }
+
+    /// Audit finding 2: the table's lengths were read in absolute mm whatever `diameter_m` said
+    /// (D = 0.1 m gave K_T 0.97). They scale by D / D_table, D_table = 2 r_mm / r_R: exactly 1
+    /// at the table's own diameter (the lengths bit for bit the table's), 0.4 at D = 0.1 m.
+    #[test]
+    fn a_table_scales_to_the_asked_diameter() {
+        let t = pptc();
+        assert!(t.scale.to_bits() == 1f64.to_bits(), "{}", t.scale);
+        assert!(t.chord[0].to_bits() == (45.0f64 * 1e-3).to_bits());
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("validation/data/pptc_vp1304_geometry.csv");
+        let small = BladeTable::load(&path, 0.05).unwrap();
+        assert!((small.scale - 0.4).abs() < 1e-15, "{}", small.scale);
+        for (a, b) in [
+            (&small.chord, &t.chord),
+            (&small.pitch, &t.pitch),
+            (&small.rake, &t.rake),
+            (&small.thickness, &t.thickness),
+            (&small.camber, &t.camber),
+        ] {
+            assert!(a.iter().zip(b).all(|(x, y)| (x - 0.4 * y).abs() <= 1e-15 * y.abs()));
+        }
+        assert!(small.r_r == t.r_r && small.skew == t.skew);
+        let missing = BladeTable::parse(
+            "r_R,c_mm,P_mm,skew_deg_from_PFF,rake_mm_PFF,tmax_mm,fmax_mm\n0.3,45,350,1,0,13,0.7\n",
+            0.125,
+        )
+        .unwrap_err();
+        assert!(missing.contains("missing column `r_mm`"), "{missing}");
+        let disagreeing = BladeTable::parse(
+            &format!("{HEADER}\n0.3,40,45,350,1,0,13,0.7\n1.0,125,25,300,1,0,1,0.2\n"),
+            0.125,
+        )
+        .unwrap_err();
+        assert!(
+            disagreeing.contains("`r_mm` = 40 at station 1") && disagreeing.contains("125 mm"),
+            "{disagreeing}"
+        );
+    }
+
+    /// Audit finding 4: 40 blades (overlapping) gave K_T = −0.556. On the PPTC's root section
+    /// (r = 37.5 mm, φ = 56°, t = 13.5 mm) neighbouring nose–tail lines lie 2πr sin φ / Z apart:
+    /// 39 mm for Z = 5, 4.9 mm for Z = 40, well inside the section's thickness.
+    #[test]
+    fn crowded_blades_intersect() {
+        let t = pptc();
+        let blade = pptc_blade(&t);
+        assert!(blade.first_overlap(5).is_none());
+        let root = blade.first_overlap(40).unwrap();
+        assert!((root - t.r_r[0]).abs() < 1e-12, "{root}");
+        // More blades never clear what fewer blades do not.
+        let first = (1..=40).find(|&z| blade.first_overlap(z).is_some()).unwrap();
+        assert!((first..=40).all(|z| blade.first_overlap(z).is_some()), "{first}");
+        assert!(first > 5 && first < 20, "{first}");
     }
 
     #[test]
