@@ -47,8 +47,14 @@ enum Command {
     Sweep {
         /// The case file (method = "bem").
         case: PathBuf,
-        /// Advance ratios, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "0.6,0.8,1.0,1.2,1.4")]
+        /// Advance ratios, comma-separated, each in (0, 5]. (Values that look like flags, "-1",
+        /// are taken as values, so that the range check reports them.)
+        #[arg(
+            long,
+            value_delimiter = ',',
+            allow_hyphen_values = true,
+            default_value = "0.6,0.8,1.0,1.2,1.4"
+        )]
         j: Vec<f64>,
         /// Folder the case's output folder goes into.
         #[arg(long, default_value = "out")]
@@ -107,13 +113,14 @@ fn main() -> ExitCode {
             Ok(Case::Bem(c)) => {
                 let ow = &c.open_water;
                 println!(
-                    "{}: bem, {} ({} stations, D = {} m), {} blades, {} × {} panels per blade, tip {} R, \
+                    "{}: bem, {} ({} stations, D = {} m, the table's lengths × {}), {} blades, {} × {} panels per blade, tip {} R, \
                      J = {}, n = {} 1/s, ρ = {} kg/m³, ν = {:e} m²/s, friction {:?}, wake {} turns × {} \
                      (first step {}), pitch blend {}, {} alignment iterations, hub: {}, experiment: {}",
                     c.name,
                     c.geometry.display(),
                     c.table.r_r.len(),
                     2.0 * c.table.radius,
+                    c.table.scale,
                     ow.blades,
                     2 * c.n_half,
                     c.n_radial,

@@ -165,8 +165,10 @@ pub struct OpenWaterResult {
     pub kt: f64,
     /// Torque coefficient (pressure and friction).
     pub kq: f64,
-    /// Open-water efficiency.
-    pub eta: f64,
+    /// Open-water efficiency η = J K_T/(2π K_Q); None where K_T ≤ 0 or K_Q ≤ 0 (a propeller
+    /// that gives no thrust, or takes no torque, has no efficiency: the ratio of two negative
+    /// coefficients is not one).
+    pub eta: Option<f64>,
     /// The pressure parts of K_T and K_Q.
     pub kt_pressure: f64,
     /// See `kt_pressure`.
@@ -245,8 +247,8 @@ pub fn open_water_with_hub<S: Section>(
         (
             "radial panels (n_radial)",
             n_radial as f64,
-            1.0,
-            "at least 1 (25 in the paper)",
+            MIN_RADIAL_PANELS as f64,
+            "at least 2: one strip gives K_T of the wrong sign (25 in the paper)",
         ),
         (
             "wake revolutions",
@@ -267,6 +269,14 @@ pub fn open_water_with_hub<S: Section>(
             return Err(BemError::InvalidSetting { what, value, hint });
         }
     }
+    if !(ow.j <= MAX_ADVANCE_RATIO) {
+        return Err(BemError::InvalidSetting {
+            what: "advance ratio J",
+            value: ow.j,
+            hint: "J in (0, 5] (MAX_ADVANCE_RATIO): beyond it the inflow's helix is nearly axial and no \
+                   propeller gives thrust",
+        });
+    }
     if !(ow.wake_first_step > 0.0 && ow.wake_first_step <= 1.0) {
         return Err(BemError::InvalidSetting {
             what: "first wake step",
@@ -279,6 +289,14 @@ pub fn open_water_with_hub<S: Section>(
             what: "wake pitch blend",
             value: ow.wake_pitch_blend,
             hint: "between 0 (the inflow's V_A/n) and 1 (the geometric pitch)",
+        });
+    }
+    let size = footprint(n_half, n_radial, ow, hub);
+    if !(size.bytes <= MEMORY_BUDGET_BYTES) {
+        return Err(BemError::TooLarge {
+            gigabytes: size.bytes * 1e-9,
+            n_body: size.n_body,
+            n_wake: size.n_wake,
         });
     }
     let diameter = 2.0 * blade.table.radius;
@@ -301,9 +319,15 @@ pub fn open_water_with_hub<S: Section>(
         })
         .collect();
     let te: Vec<Vec3> = radii.iter().map(|&r| blade.surface_point(r, 1.0, 0.0, 1.0)).collect();
-    let panel = |i: usize, j: usize| blade_mesh.panel_at(i as isize, j as isize);
-    let back: Vec<usize> = (1..=n_radial).map(|j| panel(nc - 1, j).expect("blade panel")).collect();
-    let face: Vec<usize> = (1..=n_radial).map(|j| panel(0, j).expect("blade panel")).collect();
+    // A trailing-edge panel of zero area (from_grid leaves it out) is a blade too small or too
+    // large for double precision: its lengths' squares under- or overflow.
+    let panel = |i: usize, j: usize| {
+        blade_mesh
+            .panel_at(i as isize, j as isize)
+            .ok_or(BemError::DegenerateBlade { strip: j - 1 })
+    };
+    let back: Vec<usize> = (1..=n_radial).map(|j| panel(nc - 1, j)).collect::<Result<_, _>>()?;
+    let face: Vec<usize> = (1..=n_radial).map(|j| panel(0, j)).collect::<Result<_, _>>()?;
     let blend = ow.wake_pitch_blend;
     let mut pitch: Vec<f64> = radii
         .iter()
@@ -362,10 +386,20 @@ pub fn open_water_with_hub<S: Section>(
         iteration_s.push(t_iteration.elapsed().as_secs_f64());
     }
     let (kt, kq, kt_p, kq_p) = loads(blade, &mesh, n_blade, &solution, &inflow, ow, n_half, &radii);
+    let kp: Vec<f64> = mesh
+        .panels
+        .iter()
+        .zip(&solution.velocity)
+        .map(|(p, q)| 0.5 * (inflow(p.centroid).norm_squared() - q.norm_squared()) / (ow.n_rps * diameter).powi(2))
+        .collect();
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if !(kt.is_finite() && kq.is_finite() && finite(&kp) && finite(&solution.mu)) {
+        return Err(BemError::NonFiniteLoads { kt, kq });
+    }
     Ok(OpenWaterResult {
         kt,
         kq,
-        eta: ow.j * kt / (TAU * kq),
+        eta: (kt > 0.0 && kq > 0.0).then(|| ow.j * kt / (TAU * kq)),
         kt_pressure: kt_p,
         kq_pressure: kq_p,
         wake_pitch: pitch,
@@ -375,12 +409,7 @@ pub fn open_water_with_hub<S: Section>(
         n_hub_panels: mesh.len() - n_blade,
         n_wake_panels: wake.panels.len(),
         t_s: start.elapsed().as_secs_f64(),
-        kp: mesh
-            .panels
-            .iter()
-            .zip(&solution.velocity)
-            .map(|(p, q)| 0.5 * (inflow(p.centroid).norm_squared() - q.norm_squared()) / (ow.n_rps * diameter).powi(2))
-            .collect(),
+        kp,
         circulation: (0..n_radial)
             .map(|s| solution.wake_mu[s * (angles.len() - 1)])
             .collect(),
@@ -388,6 +417,70 @@ pub fn open_water_with_hub<S: Section>(
         mu: solution.mu,
         mesh,
     })
+}
+
+/// The largest advance ratio J = V_A/(nD) accepted. Marine propellers reach zero thrust near
+/// J ≈ P/D (the PPTC at J ≈ 1.6; a very coarse pitch P/D ≈ 2 a little beyond), so 5 is generous;
+/// beyond it the wake's helices stretch toward straight lines and their panels degenerate.
+pub const MAX_ADVANCE_RATIO: f64 = 5.0;
+
+/// The fewest radial panels: one strip gives K_T and K_Q of the wrong sign on the PPTC at every
+/// chordwise count measured (validation/README.md, "radial panels").
+pub const MIN_RADIAL_PANELS: usize = 2;
+
+/// The radial panels from which K_T stays within 10 % of the 25-panel value on the PPTC at
+/// 60 chordwise panels and J = 1 (validation/README.md, "radial panels"); fewer run, with a
+/// warning.
+pub const RECOMMENDED_RADIAL_PANELS: usize = 12;
+
+/// The memory an open-water computation may take (bytes, estimated by [`footprint`]).
+pub const MEMORY_BUDGET_BYTES: f64 = 4e9;
+
+/// The size of an open-water computation (per blade) and its estimated peak memory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Footprint {
+    /// Body panels N of one blade (and its hub sector), an upper estimate.
+    pub n_body: f64,
+    /// Wake panels N_w of one blade.
+    pub n_wake: f64,
+    /// Estimated peak memory (bytes).
+    pub bytes: f64,
+}
+
+/// The [`Footprint`] of [`open_water_with_hub`] with these settings, computed without allocating
+/// (in floating point, so that absurd counts neither overflow nor abort): 48 N² bytes for the
+/// dense body matrices (Φ^D and Φ^S, the assembly's rows, the copy that takes the wake's
+/// columns, the LU factor, and the previous iteration's kept for reassembly), 16 N n_radial for
+/// the strips' wake potentials and the pressure Kutta condition's responses, and 400 Z (N + N_w)
+/// for the panels' image copies (the wake's influence, the induced field of the alignment).
+pub fn footprint(n_half: usize, n_radial: usize, ow: &OpenWater, hub: Option<&Hub>) -> Footprint {
+    let (n_half, n_radial) = (n_half as f64, n_radial as f64);
+    let dtheta = TAU / ow.steps_per_revolution as f64;
+    let steps = wake_step_count(TAU * ow.revolutions, dtheta, ow.wake_first_step * dtheta);
+    let hub_panels = hub.map_or(0.0, |h| {
+        let m = h.circumferential as f64;
+        let aft = wake_step_count(TAU * h.aft_revolutions, dtheta, ow.wake_first_step * dtheta).min(steps);
+        (m + 2.0 * n_half) * (h.nose.len() as f64 + h.cylinder_panels as f64) + m * n_half + m * (aft + 1.0)
+    });
+    let n_body = 2.0 * n_half * (n_radial + 2.0) + hub_panels;
+    let n_wake = n_radial * steps;
+    let bytes = 48.0 * n_body * n_body + 16.0 * n_body * n_radial + 400.0 * ow.blades as f64 * (n_body + n_wake);
+    Footprint { n_body, n_wake, bytes }
+}
+
+/// The number of steps of [`wake_angles`]`(total, dtheta, first)` (up to a step's rounding),
+/// without building them.
+fn wake_step_count(total: f64, dtheta: f64, first: f64) -> f64 {
+    let (mut angle, mut step, mut count) = (0.0, first.min(dtheta), 0.0);
+    if !(step > 0.0) {
+        return f64::INFINITY;
+    }
+    while step < dtheta && angle < total {
+        angle += step;
+        step *= WAKE_STEP_GROWTH;
+        count += 1.0;
+    }
+    count + ((total - angle) / dtheta).max(0.0).ceil()
 }
 
 /// The wake's angles behind the trailing edge: steps growing by [`WAKE_STEP_GROWTH`] from
@@ -694,7 +787,8 @@ mod tests {
         // experiment's zero-thrust point), and the efficiency lies in (0, 1).
         assert!(low.kt > high.kt && high.kt > 0.0, "{} {}", low.kt, high.kt);
         assert!(low.kq > high.kq && high.kq > 0.0);
-        assert!(low.eta > 0.0 && low.eta < 1.0 && high.eta > low.eta);
+        let (low_eta, high_eta) = (low.eta.unwrap(), high.eta.unwrap());
+        assert!(low_eta > 0.0 && low_eta < 1.0 && high_eta > low_eta);
         // Friction lowers thrust and raises torque.
         assert!(low.kt < low.kt_pressure && low.kq > low.kq_pressure);
         // Bad operating points are reported.
@@ -780,6 +874,124 @@ mod tests {
         assert!((kq - kq_hand).abs() < 1e-12 * kq_hand, "{kq} {kq_hand}");
         // Friction is off: the totals are the pressure parts (to rounding: both sums are the same).
         assert!((kt - kt_p).abs() < 1e-15 && (kq - kq_p).abs() < 1e-15);
+    }
+
+    /// Audit finding 1: a diameter of 1e20 (or 1e-100) panicked at the `expect("blade panel")`
+    /// of a trailing-edge panel that had fallen out of the mesh. Sizes whose panel areas under-
+    /// or overflow are errors.
+    #[test]
+    fn blades_beyond_double_precision_are_errors_not_panics() {
+        use crate::geometry::propeller::BladeTable;
+        use crate::geometry::propeller::test_support::pptc_blade;
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("validation/data/pptc_vp1304_geometry.csv");
+        for radius in [1e-200, 1e200] {
+            let table = BladeTable::load(&path, radius).unwrap();
+            let ow = OpenWater {
+                revolutions: 0.5,
+                steps_per_revolution: 8,
+                align_iterations: 0,
+                ..OpenWater::default()
+            };
+            let err = open_water(&pptc_blade(&table), 4, 4, &ow).unwrap_err();
+            assert!(
+                matches!(
+                    err,
+                    BemError::DegenerateBlade { .. } | BemError::NonFinite { .. } | BemError::NonFiniteLoads { .. }
+                ),
+                "{radius}: {err}"
+            );
+        }
+    }
+
+    /// Audit finding 4: n = 1e200 or 1e-200 1/s gave K_T = null (NaN) and NaN in blade.vtk with
+    /// success; non-finite loads are an error.
+    #[test]
+    fn non_finite_loads_are_errors() {
+        use crate::geometry::propeller::test_support::{pptc, pptc_blade};
+        let table = pptc();
+        for n_rps in [1e200, 1e-200] {
+            let ow = OpenWater {
+                n_rps,
+                revolutions: 0.5,
+                steps_per_revolution: 8,
+                align_iterations: 0,
+                ..OpenWater::default()
+            };
+            let err = open_water(&pptc_blade(&table), 4, 4, &ow).unwrap_err();
+            assert!(
+                matches!(err, BemError::NonFiniteLoads { .. } | BemError::NonFinite { .. }),
+                "{n_rps}: {err}"
+            );
+        }
+    }
+
+    /// Audit finding 4: η = J K_T/(2π K_Q) was reported (0.52, 3.1) with K_T and K_Q both
+    /// negative. Beyond the zero-thrust advance ratio (J ≈ 1.6 for the PPTC) there is none.
+    #[test]
+    fn efficiency_is_undefined_without_thrust() {
+        use crate::geometry::propeller::test_support::{pptc, pptc_blade};
+        let table = pptc();
+        let ow = OpenWater {
+            j: 2.2,
+            revolutions: 1.0,
+            steps_per_revolution: 12,
+            align_iterations: 0,
+            ..OpenWater::default()
+        };
+        let r = open_water(&pptc_blade(&table), 6, 6, &ow).unwrap();
+        assert!(r.kt < 0.0 && r.eta.is_none(), "{} {} {:?}", r.kt, r.kq, r.eta);
+        let r = open_water(&pptc_blade(&table), 6, 6, &OpenWater { j: 1.0, ..ow }).unwrap();
+        assert!(r.kt > 0.0 && r.kq > 0.0 && r.eta.is_some_and(|eta| eta > 0.0 && eta < 1.0));
+    }
+
+    /// Audit finding 3: 1e11 radial panels, wake steps or blades aborted with "memory allocation
+    /// failed"; the footprint is estimated without allocating and refused beyond the budget.
+    /// The estimate of the PPTC's paper mesh (60 × 25, 3 turns × 30 steps, 5 blades) is its
+    /// dense matrices' 48 N² = 126 MB and the copies' 8 MB.
+    #[test]
+    fn oversized_problems_are_refused_before_allocating() {
+        use crate::geometry::propeller::test_support::{pptc, pptc_blade};
+        let paper = footprint(30, 25, &OpenWater::default(), None);
+        assert!((paper.n_body - 1620.0).abs() < 0.5 && (paper.n_wake - 25.0 * 96.0).abs() < 0.5);
+        assert!(paper.bytes > 1.2e8 && paper.bytes < 1.5e8, "{}", paper.bytes);
+        let table = pptc();
+        let blade = pptc_blade(&table);
+        let huge = [
+            (4, 100_000_000_000, OpenWater::default()),
+            (
+                4,
+                4,
+                OpenWater {
+                    steps_per_revolution: 100_000_000_000,
+                    ..OpenWater::default()
+                },
+            ),
+            (
+                4,
+                4,
+                OpenWater {
+                    blades: 100_000_000,
+                    ..OpenWater::default()
+                },
+            ),
+        ];
+        for (n_half, n_radial, ow) in huge {
+            let err = open_water(&blade, n_half, n_radial, &ow).unwrap_err();
+            assert!(matches!(err, BemError::TooLarge { .. }), "{err}");
+        }
+        let one_strip = open_water(&blade, 4, 1, &OpenWater::default()).unwrap_err();
+        assert!(one_strip.to_string().contains("radial panels"), "{one_strip}");
+        let fast = open_water(
+            &blade,
+            4,
+            4,
+            &OpenWater {
+                j: 6.0,
+                ..OpenWater::default()
+            },
+        )
+        .unwrap_err();
+        assert!(fast.to_string().contains("J in (0, 5]"), "{fast}");
     }
 
     #[test]

@@ -29,7 +29,7 @@ fn register() {
 /// One coordinate of a point (K_T, 10K_Q or η).
 type Coordinate = fn(&OpenWaterPoint) -> f64;
 
-/// One open-water point: J, K_T, 10K_Q, η.
+/// One open-water point: J, K_T, 10K_Q, η (NaN where η is undefined: the point is not drawn).
 pub type OpenWaterPoint = (f64, f64, f64, f64);
 
 /// Draws the computed open-water curve `computed` and the measured points `measured` into the
@@ -79,7 +79,12 @@ pub fn open_water(
         let series: [(&str, RGBColor, Coordinate); 3] =
             [("KT", BLUE, |p| p.1), ("10 KQ", RED, |p| p.2), ("eta", GREEN, |p| p.3)];
         for (name, color, value) in series {
-            let line: Vec<(f64, f64)> = computed.iter().map(|p| (p.0, value(p))).collect();
+            // An undefined value (η where K_T or K_Q ≤ 0 is NaN) leaves its point out.
+            let line: Vec<(f64, f64)> = computed
+                .iter()
+                .filter(|p| value(p).is_finite())
+                .map(|p| (p.0, value(p)))
+                .collect();
             chart
                 .draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))
                 .map_err(|e| e.to_string())?
