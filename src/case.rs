@@ -44,40 +44,52 @@
 //! at least 1e-12 (what orders up to 20 reach in f64).
 //!
 //! A panel-method case (`method = "bem"`: the propeller in open water, DESIGN §5.2); file paths
-//! are relative to the case file:
+//! are relative to the case file. The ranges in the comments are checked (by `propwake check`
+//! too); beyond them a key is refused with its name:
 //!
 //! ```toml
 //! method = "bem"
 //! [bem]
 //! geometry = "../data/pptc_vp1304_geometry.csv"  # radial table (columns of BladeTable::load)
-//! diameter_m = 0.25
-//! blades = 5
+//! diameter_m = 0.25           # 1e-3 to 1e3; the table's lengths are scaled by D / D_table
+//! blades = 5                  # 1 to 20, and neighbouring blades must not intersect
 //! section = "naca66mod-a08"   # the built-in section family
 //! rake = "downstream"         # how the table's rake column reads: downstream | upstream
-//! tip_r_R = 0.99              # tip cut
-//! chordwise_panels = 60       # around the section (even)
-//! radial_panels = 25
-//! j = 1.0                     # advance ratio (propwake sweep overrides it)
-//! n_rps = 15.0
+//! tip_r_R = 0.99              # tip cut, in (0.5, 1]
+//! chordwise_panels = 60       # around the section (even, 4 to 400)
+//! radial_panels = 25          # 2 to 200 (below 12: a warning in summary.json)
+//! j = 1.0                     # advance ratio in (0, 5] (propwake sweep overrides it)
+//! n_rps = 15.0                # with a tip speed π n D of 1e-3 to 1500 m/s
 //! density_kg_m3 = 998.0
 //! viscosity_m2_s = 1.0e-6
 //! friction = "schlichting"    # off | schlichting | schlichting-as-printed | transitional
 //! friction_transition_re = 5e5  # only with "transitional": Re_x of the laminar–turbulent switch
-//! wake_revolutions = 3.0
-//! wake_steps_per_revolution = 30
-//! wake_first_step = 0.1       # the first wake step as a fraction of the full one
+//! wake_revolutions = 3.0      # 0.05 to 20
+//! wake_steps_per_revolution = 30  # 4 to 360
+//! wake_first_step = 0.1       # the first wake step as a fraction of the full one, in (0, 1]
 //! wake_pitch_blend = 0.5      # initial wake pitch: 0 = V_A/n … 1 = the geometric pitch
-//! align_iterations = 4        # wake alignment (0: the initial pitch is kept)
+//! align_iterations = 4        # wake alignment, 0 to 20 (0: the initial pitch is kept)
 //! kutta = "linear"            # linear (Morino) | pressure (iterative, equal trailing-edge pressures)
 //! experiment = "../data/pptc_open_water_experiment.csv"  # optional: compared and plotted
-//! experiment_dataset = "smp11_table4_n15"
+//! experiment_dataset = "smp11_table4_n15"  # only with experiment (the default dataset)
 //! [bem.hub]                   # optional: a hub of the root's radius (blades-only loads)
 //! nose_cap = "../data/pptc_vp1304_hubcap_openwater.csv"  # columns x_mm (base → tip), r_mm
-//! nose_base_x_m = -0.025      # axial position of the cap's base (x downstream)
-//! circumferential_panels = 8  # across one blade's sector
-//! cylinder_panels = 3         # between the cap and the root's leading edge
+//! nose_base_x_m = -0.025      # axial position of the cap's base (x downstream, not scaled):
+//!                             # upstream of the root's leading edge, by at most one diameter
+//! circumferential_panels = 8  # across one blade's sector, 2 to 100
+//! cylinder_panels = 3         # between the cap and the root's leading edge, 1 to 100
 //! aft_revolutions = 1.0       # hub length behind the blades, in turns of the wake's root line
 //! ```
+//!
+//! **Scale.** The geometry table describes one propeller, of diameter D_table = 2 r_mm / r_R
+//! (its `r_mm` column). A `diameter_m` other than D_table gives the geometrically similar
+//! propeller: every tabulated length (chord, pitch, rake, thickness, camber, and the nose cap's
+//! profile) is multiplied by D / D_table, reported as `geometry_scale` in summary.json. At the
+//! table's own diameter the scale is exactly 1.
+//!
+//! **Size.** Besides each key's range, the whole problem must fit an estimated 4 GB
+//! ([`crate::bem::openwater::footprint`]: 48 N² bytes for the dense matrices of the N body panels
+//! of a blade, plus every blade's copy of each body and wake panel).
 
 use std::path::{Path, PathBuf};
 
@@ -85,10 +97,14 @@ use serde::Deserialize;
 use thiserror::Error;
 use vortex_fmm::{Accuracy, FmmParams, Images, ParamError, Vec3};
 
-use crate::bem::openwater::{Friction, OpenWater};
+use crate::bem::openwater::{
+    Friction, MAX_ADVANCE_RATIO, MEMORY_BUDGET_BYTES, MIN_RADIAL_PANELS, OpenWater, footprint,
+};
+use crate::bem::readable;
 use crate::bem::solve::Kutta;
 use crate::geometry::hub::Hub;
-use crate::geometry::propeller::{BladeTable, GeometryError, RakeSign};
+use crate::geometry::propeller::{Blade, BladeTable, GeometryError, RakeSign};
+use crate::geometry::section::Naca66a08;
 use crate::vpm::scenes::Ring;
 use crate::vpm::{Physics, Scheme, Stretching};
 
@@ -268,8 +284,7 @@ struct BemFile {
     #[serde(default)]
     kutta: Option<String>,
     experiment: Option<PathBuf>,
-    #[serde(default = "default_dataset")]
-    experiment_dataset: String,
+    experiment_dataset: Option<String>,
     hub: Option<HubFile>,
 }
 
@@ -514,30 +529,7 @@ impl BemCase {
     fn from_file(file: CaseFile, path: &Path, stem: &str) -> Result<Self, CaseError> {
         let bad = |key: &str, value: String, hint: &'static str| value_error(path, key, value, hint);
         let b = file.bem.ok_or_else(|| missing_table(path, "bem"))?;
-        let positive = |key: &str, x: f64, hint: &'static str| positive_key(path, key, x, hint);
-        let diameter = positive("bem.diameter_m", b.diameter_m, "a propeller diameter > 0 in metres")?;
-        let j = positive("bem.j", b.j, "an advance ratio J = V_A/(nD) > 0")?;
-        let n_rps = positive("bem.n_rps", b.n_rps, "a rotation rate > 0 in revolutions per second")?;
-        let rho = positive(
-            "bem.density_kg_m3",
-            b.density_kg_m3,
-            "a density > 0 in kg/m³ (water: 998)",
-        )?;
-        let nu = positive(
-            "bem.viscosity_m2_s",
-            b.viscosity_m2_s,
-            "a kinematic viscosity > 0 in m²/s (water: 1.0e-6)",
-        )?;
-        if b.blades == 0 {
-            return Err(bad("bem.blades", "0".into(), "at least one blade"));
-        }
-        if b.section != "naca66mod-a08" {
-            return Err(bad(
-                "bem.section",
-                b.section,
-                "\"naca66mod-a08\" (NACA 66 (mod) thickness with the a = 0.8 mean line)",
-            ));
-        }
+        let (diameter, open_water) = operating_point(&b, path)?;
         let rake_sign = match b.rake.as_str() {
             "downstream" => RakeSign::PffDownstream,
             "upstream" => RakeSign::PffUpstream,
@@ -546,110 +538,51 @@ impl BemCase {
         if !(b.tip_r_R > 0.5 && b.tip_r_R <= 1.0) {
             return Err(bad("bem.tip_r_R", b.tip_r_R.to_string(), "a tip cut r/R in (0.5, 1]"));
         }
-        if b.chordwise_panels < 4 || b.chordwise_panels % 2 != 0 {
+        if b.chordwise_panels < 4 || b.chordwise_panels % 2 != 0 || b.chordwise_panels > MAX_CHORDWISE_PANELS {
             return Err(bad(
                 "bem.chordwise_panels",
                 b.chordwise_panels.to_string(),
-                "an even number ≥ 4 of panels around the section (the paper: 60)",
+                "an even number from 4 to 400 of panels around the section (the paper: 60)",
             ));
         }
-        if b.radial_panels == 0 {
+        if !(MIN_RADIAL_PANELS..=MAX_RADIAL_PANELS).contains(&b.radial_panels) {
             return Err(bad(
                 "bem.radial_panels",
-                "0".into(),
-                "at least 1 radial panel (the paper: 25)",
+                b.radial_panels.to_string(),
+                "2 to 200 radial panels (one strip gives K_T of the wrong sign; the paper: 25)",
             ));
-        }
-        let friction = match b.friction.as_str() {
-            "off" => Friction::Off,
-            "schlichting" => Friction::Schlichting,
-            "schlichting-as-printed" => Friction::SchlichtingAsPrinted,
-            "transitional" => Friction::Transitional {
-                re_transition: b.friction_transition_re.unwrap_or(DEFAULT_TRANSITION_RE),
-            },
-            _ => {
-                return Err(bad(
-                    "bem.friction",
-                    b.friction,
-                    "\"off\", \"schlichting\", \"schlichting-as-printed\" or \"transitional\"",
-                ));
-            }
-        };
-        if let Some(re) = b.friction_transition_re {
-            if !matches!(friction, Friction::Transitional { .. }) {
-                return Err(bad(
-                    "bem.friction_transition_re",
-                    re.to_string(),
-                    "friction = \"transitional\" with it (the other models have no transition), or no such key",
-                ));
-            }
-            positive(
-                "bem.friction_transition_re",
-                re,
-                "a Reynolds number > 0 (a flat plate: about 5e5)",
-            )?;
-        }
-        let defaults = OpenWater::default();
-        let open_water = OpenWater {
-            j,
-            n_rps,
-            blades: b.blades,
-            rho,
-            nu,
-            friction,
-            revolutions: b.wake_revolutions.unwrap_or(defaults.revolutions),
-            steps_per_revolution: b.wake_steps_per_revolution.unwrap_or(defaults.steps_per_revolution),
-            wake_first_step: b.wake_first_step.unwrap_or(defaults.wake_first_step),
-            wake_pitch_blend: b.wake_pitch_blend.unwrap_or(defaults.wake_pitch_blend),
-            align_iterations: b.align_iterations.unwrap_or(defaults.align_iterations),
-            kutta: match b.kutta.as_deref() {
-                None | Some("linear") => Kutta::Linear,
-                Some("pressure") => Kutta::Pressure { iterations: 10 },
-                Some(other) => {
-                    return Err(bad(
-                        "bem.kutta",
-                        other.to_string(),
-                        "\"linear\" (Morino's condition) or \"pressure\" (iterative, equal trailing-edge pressures)",
-                    ));
-                }
-            },
-        };
-        for (key, value, ok, hint) in [
-            (
-                "bem.wake_revolutions",
-                open_water.revolutions,
-                open_water.revolutions >= 0.05 && open_water.revolutions.is_finite(),
-                "a wake length in turns ≥ 0.05, typically 2 to 5",
-            ),
-            (
-                "bem.wake_steps_per_revolution",
-                open_water.steps_per_revolution as f64,
-                open_water.steps_per_revolution >= 4,
-                "at least 4 wake panels per turn, typically 20 to 40",
-            ),
-            (
-                "bem.wake_first_step",
-                open_water.wake_first_step,
-                open_water.wake_first_step > 0.0 && open_water.wake_first_step <= 1.0,
-                "a fraction in (0, 1] of the full wake step, typically 0.1",
-            ),
-            (
-                "bem.wake_pitch_blend",
-                open_water.wake_pitch_blend,
-                (0.0..=1.0).contains(&open_water.wake_pitch_blend),
-                "between 0 (the inflow's V_A/n) and 1 (the geometric pitch)",
-            ),
-        ] {
-            if !ok {
-                return Err(bad(key, value.to_string(), hint));
-            }
         }
         let base = path.parent().unwrap_or(Path::new("."));
         let geometry = base.join(&b.geometry);
         let table = BladeTable::load(&geometry, 0.5 * diameter)
             .map_err(|e| CaseError::from_geometry(path, "bem.geometry", &geometry, e))?;
+        let blade = Blade {
+            table: &table,
+            section: &Naca66a08,
+            rake_sign,
+            tip: b.tip_r_R,
+        };
+        if let Some(r_r) = blade.first_overlap(open_water.blades) {
+            return Err(bad(
+                "bem.blades",
+                format!(
+                    "{} (neighbouring blades intersect at r/R = {r_r:.3})",
+                    open_water.blades
+                ),
+                "fewer blades: each blade's sections must clear its neighbours'",
+            ));
+        }
         let experiment = match &b.experiment {
-            None => None,
+            None => {
+                if let Some(dataset) = &b.experiment_dataset {
+                    return Err(bad(
+                        "bem.experiment_dataset",
+                        format!("\"{dataset}\""),
+                        "a dataset of the table that bem.experiment names: give bem.experiment too, or no dataset",
+                    ));
+                }
+                None
+            }
             Some(file) => {
                 let file = base.join(file);
                 let data_error = |message: String| CaseError::DataFile {
@@ -659,62 +592,289 @@ impl BemCase {
                     message,
                 };
                 let text = std::fs::read_to_string(&file).map_err(|e| data_error(e.to_string()))?;
-                let rows = read_experiment(&text, &b.experiment_dataset).map_err(data_error)?;
-                Some(rows)
+                let dataset = b.experiment_dataset.clone().unwrap_or_else(default_dataset);
+                Some(read_experiment(&text, &dataset).map_err(data_error)?)
             }
         };
+        let n_half = b.chordwise_panels / 2;
         let hub = match &b.hub {
             None => None,
-            Some(h) => {
-                if !h.nose_base_x_m.is_finite() {
-                    return Err(bad(
-                        "bem.hub.nose_base_x_m",
-                        h.nose_base_x_m.to_string(),
-                        "the axial position of the nose cap's base in metres (upstream is negative)",
-                    ));
-                }
-                if h.circumferential_panels < 2 {
-                    return Err(bad(
-                        "bem.hub.circumferential_panels",
-                        h.circumferential_panels.to_string(),
-                        "at least 2 panels across a blade's sector (8 is usually enough)",
-                    ));
-                }
-                if !(h.aft_revolutions > 0.0 && h.aft_revolutions <= open_water.revolutions) {
-                    return Err(bad(
-                        "bem.hub.aft_revolutions",
-                        h.aft_revolutions.to_string(),
-                        "a hub length behind the blades in (0, wake_revolutions] turns of the wake",
-                    ));
-                }
-                let file = base.join(&h.nose_cap);
-                let nose = Hub::nose_from_table(&file, h.nose_base_x_m)
-                    .map_err(|e| CaseError::from_geometry(path, "bem.hub.nose_cap", &file, e))?;
-                Some(Hub {
-                    nose,
-                    circumferential: h.circumferential_panels,
-                    cylinder_panels: h.cylinder_panels.max(1),
-                    aft_revolutions: h.aft_revolutions,
-                })
-            }
+            Some(h) => Some(hub_of(h, &blade, n_half, &open_water, path)?),
         };
+        let size = footprint(n_half, b.radial_panels, &open_water, hub.as_ref());
+        if !(size.bytes <= MEMORY_BUDGET_BYTES) {
+            return Err(bad(
+                "bem.chordwise_panels × bem.radial_panels (with the wake, the blades and the hub)",
+                format!(
+                    "{} × {}: about {} body and {} wake panels per blade, {} blades, {:.1} GB",
+                    b.chordwise_panels,
+                    b.radial_panels,
+                    size.n_body,
+                    size.n_wake,
+                    open_water.blades,
+                    size.bytes * 1e-9
+                ),
+                "an estimated memory ≤ 4 GB (48 N² bytes for the dense matrices of N body panels, and each \
+                 blade's copy of every body and wake panel): fewer panels, a shorter wake or fewer blades",
+            ));
+        }
         Ok(Self {
             name: file.name.unwrap_or_else(|| stem.to_string()),
             hub,
-            table,
             geometry,
             rake_sign,
             tip: b.tip_r_R,
-            n_half: b.chordwise_panels / 2,
+            n_half,
             n_radial: b.radial_panels,
             open_water,
             experiment,
+            table,
         })
     }
 }
 
+/// The smallest and largest propeller diameters accepted (m): a 1 mm model to a 1 km rotor spans
+/// every marine propeller with room, and keeps the panels' areas and the loads' D⁵ far from
+/// double precision's under- and overflow.
+const DIAMETER_RANGE_M: (f64, f64) = (1e-3, 1e3);
+
+/// The slowest and fastest blade tip speeds π n D accepted (m/s): beyond water's speed of sound
+/// (1500 m/s) the flow is not incompressible, and a tip creeping at under 1 mm/s gives pressures
+/// whose squares underflow.
+const TIP_SPEED_RANGE_M_S: (f64, f64) = (1e-3, 1500.0);
+
+/// The most blades a case may have (ship propellers have 2 to 7, ducted thrusters up to about
+/// 11); each blade adds an image copy of every panel to the influence sums.
+const MAX_BLADES: usize = 20;
+
+/// The most panels around a section (the paper: 60).
+const MAX_CHORDWISE_PANELS: usize = 400;
+
+/// The most radial panels (the paper: 25).
+const MAX_RADIAL_PANELS: usize = 200;
+
+/// The longest wake in revolutions (K_T changes little beyond 3).
+const MAX_WAKE_REVOLUTIONS: f64 = 20.0;
+
+/// The most wake panels per revolution (a step of 1°).
+const MAX_WAKE_STEPS_PER_REVOLUTION: usize = 360;
+
+/// The most wake-alignment iterations (K_T settles to 0.1 % after 4).
+const MAX_ALIGN_ITERATIONS: usize = 20;
+
+/// The most hub panels across a blade's sector, and along its cylinder ahead of the blades.
+const MAX_HUB_PANELS: usize = 100;
+
+/// How far upstream of the blade root's leading edge the hub's nose cap may begin, in diameters.
+const MAX_NOSE_OFFSET_D: f64 = 1.0;
+
+/// The propeller's diameter and the operating point and numerical settings of the `[bem]` table
+/// `b` of the case file `path`, each key checked against its range.
+fn operating_point(b: &BemFile, path: &Path) -> Result<(f64, OpenWater), CaseError> {
+    let bad = |key: &str, value: String, hint: &'static str| value_error(path, key, value, hint);
+    let positive = |key: &str, x: f64, hint: &'static str| positive_key(path, key, x, hint);
+    let diameter = positive("bem.diameter_m", b.diameter_m, "a propeller diameter > 0 in metres")?;
+    if !(DIAMETER_RANGE_M.0..=DIAMETER_RANGE_M.1).contains(&diameter) {
+        return Err(bad(
+            "bem.diameter_m",
+            readable(diameter),
+            "a propeller diameter from 1e-3 to 1e3 metres",
+        ));
+    }
+    let j = positive("bem.j", b.j, "an advance ratio J = V_A/(nD) in (0, 5]")?;
+    if !(j <= MAX_ADVANCE_RATIO) {
+        return Err(bad(
+            "bem.j",
+            readable(j),
+            "an advance ratio J = V_A/(nD) in (0, 5] (MAX_ADVANCE_RATIO: beyond zero thrust of any propeller)",
+        ));
+    }
+    let n_rps = positive("bem.n_rps", b.n_rps, "a rotation rate > 0 in revolutions per second")?;
+    let tip_speed = std::f64::consts::PI * n_rps * diameter;
+    if !(TIP_SPEED_RANGE_M_S.0..=TIP_SPEED_RANGE_M_S.1).contains(&tip_speed) {
+        return Err(bad(
+            "bem.n_rps",
+            format!("{} (tip speed π n D = {} m/s)", readable(n_rps), readable(tip_speed)),
+            "a rotation rate whose tip speed π n D lies between 1e-3 and 1500 m/s (water's speed of sound)",
+        ));
+    }
+    let rho = positive(
+        "bem.density_kg_m3",
+        b.density_kg_m3,
+        "a density > 0 in kg/m³ (water: 998)",
+    )?;
+    let nu = positive(
+        "bem.viscosity_m2_s",
+        b.viscosity_m2_s,
+        "a kinematic viscosity > 0 in m²/s (water: 1.0e-6)",
+    )?;
+    if !(1..=MAX_BLADES).contains(&b.blades) {
+        return Err(bad("bem.blades", b.blades.to_string(), "1 to 20 blades"));
+    }
+    if b.section != "naca66mod-a08" {
+        return Err(bad(
+            "bem.section",
+            b.section.clone(),
+            "\"naca66mod-a08\" (NACA 66 (mod) thickness with the a = 0.8 mean line)",
+        ));
+    }
+    let friction = match b.friction.as_str() {
+        "off" => Friction::Off,
+        "schlichting" => Friction::Schlichting,
+        "schlichting-as-printed" => Friction::SchlichtingAsPrinted,
+        "transitional" => Friction::Transitional {
+            re_transition: b.friction_transition_re.unwrap_or(DEFAULT_TRANSITION_RE),
+        },
+        _ => {
+            return Err(bad(
+                "bem.friction",
+                b.friction.clone(),
+                "\"off\", \"schlichting\", \"schlichting-as-printed\" or \"transitional\"",
+            ));
+        }
+    };
+    if let Some(re) = b.friction_transition_re {
+        if !matches!(friction, Friction::Transitional { .. }) {
+            return Err(bad(
+                "bem.friction_transition_re",
+                re.to_string(),
+                "friction = \"transitional\" with it (the other models have no transition), or no such key",
+            ));
+        }
+        positive(
+            "bem.friction_transition_re",
+            re,
+            "a Reynolds number > 0 (a flat plate: about 5e5)",
+        )?;
+    }
+    let defaults = OpenWater::default();
+    let open_water = OpenWater {
+        j,
+        n_rps,
+        blades: b.blades,
+        rho,
+        nu,
+        friction,
+        revolutions: b.wake_revolutions.unwrap_or(defaults.revolutions),
+        steps_per_revolution: b.wake_steps_per_revolution.unwrap_or(defaults.steps_per_revolution),
+        wake_first_step: b.wake_first_step.unwrap_or(defaults.wake_first_step),
+        wake_pitch_blend: b.wake_pitch_blend.unwrap_or(defaults.wake_pitch_blend),
+        align_iterations: b.align_iterations.unwrap_or(defaults.align_iterations),
+        kutta: match b.kutta.as_deref() {
+            None | Some("linear") => Kutta::Linear,
+            Some("pressure") => Kutta::Pressure { iterations: 10 },
+            Some(other) => {
+                return Err(bad(
+                    "bem.kutta",
+                    other.to_string(),
+                    "\"linear\" (Morino's condition) or \"pressure\" (iterative, equal trailing-edge pressures)",
+                ));
+            }
+        },
+    };
+    let ow = &open_water;
+    for (key, value, ok, hint) in [
+        (
+            "bem.wake_revolutions",
+            ow.revolutions,
+            (0.05..=MAX_WAKE_REVOLUTIONS).contains(&ow.revolutions),
+            "a wake length from 0.05 to 20 turns, typically 2 to 5",
+        ),
+        (
+            "bem.wake_steps_per_revolution",
+            ow.steps_per_revolution as f64,
+            (4..=MAX_WAKE_STEPS_PER_REVOLUTION).contains(&ow.steps_per_revolution),
+            "4 to 360 wake panels per turn, typically 20 to 40",
+        ),
+        (
+            "bem.wake_first_step",
+            ow.wake_first_step,
+            ow.wake_first_step > 0.0 && ow.wake_first_step <= 1.0,
+            "a fraction in (0, 1] of the full wake step, typically 0.1",
+        ),
+        (
+            "bem.wake_pitch_blend",
+            ow.wake_pitch_blend,
+            (0.0..=1.0).contains(&ow.wake_pitch_blend),
+            "between 0 (the inflow's V_A/n) and 1 (the geometric pitch)",
+        ),
+        (
+            "bem.align_iterations",
+            ow.align_iterations as f64,
+            ow.align_iterations <= MAX_ALIGN_ITERATIONS,
+            "0 to 20 wake-alignment iterations (K_T settles to 0.1 % after 4)",
+        ),
+    ] {
+        if !ok {
+            return Err(bad(key, readable(value), hint));
+        }
+    }
+    Ok((diameter, open_water))
+}
+
+/// The hub of the `[bem.hub]` table `h` of the case file `path`, around `blade` meshed with
+/// `n_half` panels per side: its nose cap scaled with the blade ([`BladeTable::scale`]), its base
+/// between the root's leading edge and [`MAX_NOSE_OFFSET_D`] diameters upstream of it.
+fn hub_of(
+    h: &HubFile,
+    blade: &Blade<'_, Naca66a08>,
+    n_half: usize,
+    ow: &OpenWater,
+    path: &Path,
+) -> Result<Hub, CaseError> {
+    let bad = |key: &str, value: String, hint: &'static str| value_error(path, key, value, hint);
+    let table = blade.table;
+    let front = blade
+        .section_ring(table.r_r[0], n_half)
+        .iter()
+        .map(|p| p.x)
+        .fold(f64::INFINITY, f64::min);
+    let diameter = 2.0 * table.radius;
+    if !(h.nose_base_x_m < front && h.nose_base_x_m >= front - MAX_NOSE_OFFSET_D * diameter) {
+        return Err(bad(
+            "bem.hub.nose_base_x_m",
+            format!(
+                "{} (the root's leading edge is at x = {front:.5} m)",
+                readable(h.nose_base_x_m)
+            ),
+            "the axial position in metres (x downstream) of the nose cap's base: upstream of the blade \
+             root's leading edge, by at most one propeller diameter",
+        ));
+    }
+    for (key, value, least) in [
+        ("bem.hub.circumferential_panels", h.circumferential_panels, 2),
+        ("bem.hub.cylinder_panels", h.cylinder_panels, 1),
+    ] {
+        if !(least..=MAX_HUB_PANELS).contains(&value) {
+            return Err(bad(
+                key,
+                value.to_string(),
+                "hub panels: 2 to 100 across a blade's sector (8 is usually enough), 1 to 100 along the \
+                 cylinder ahead of the blades (3 is usually enough)",
+            ));
+        }
+    }
+    if !(h.aft_revolutions > 0.0 && h.aft_revolutions <= ow.revolutions) {
+        return Err(bad(
+            "bem.hub.aft_revolutions",
+            h.aft_revolutions.to_string(),
+            "a hub length behind the blades in (0, wake_revolutions] turns of the wake",
+        ));
+    }
+    let file = path.parent().unwrap_or(Path::new(".")).join(&h.nose_cap);
+    let nose = Hub::nose_from_scaled_table(&file, h.nose_base_x_m, table.scale)
+        .map_err(|e| CaseError::from_geometry(path, "bem.hub.nose_cap", &file, e))?;
+    Ok(Hub {
+        nose,
+        circumferential: h.circumferential_panels,
+        cylinder_panels: h.cylinder_panels,
+        aft_revolutions: h.aft_revolutions,
+    })
+}
+
 /// The rows (J, K_T, 10K_Q) of `dataset` in an open-water table with the columns of
-/// `pptc_open_water_experiment.csv` (dataset, n_rps, J, KT, KQ10, …; `#` lines are comments).
+/// `pptc_open_water_experiment.csv` (dataset, n_rps, J, KT, KQ10, …; `#` lines are comments):
+/// finite numbers, J in (0, [`MAX_ADVANCE_RATIO`]].
 fn read_experiment(text: &str, dataset: &str) -> Result<Vec<(f64, f64, f64)>, String> {
     let mut lines = text
         .lines()
@@ -740,7 +900,13 @@ fn read_experiment(text: &str, dataset: &str) -> Result<Vec<(f64, f64, f64)>, St
                 .filter(|v| v.is_finite())
                 .ok_or(format!("row `{line}`: column `{}` is not a number", header[c]))
         };
-        rows.push((value(c_j)?, value(c_kt)?, value(c_kq)?));
+        let j = value(c_j)?;
+        if !(j > 0.0 && j <= MAX_ADVANCE_RATIO) {
+            return Err(format!(
+                "row `{line}`: column `J` = {j} is not an advance ratio in (0, {MAX_ADVANCE_RATIO}]"
+            ));
+        }
+        rows.push((j, value(c_kt)?, value(c_kq)?));
     }
     if rows.is_empty() {
         return Err(format!(

@@ -520,3 +520,266 @@ fn bad_bem_cases_fail_with_the_key_named() {
         .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("advance ratio -1"));
 }
+
+/// The audit's out-of-range panel-method inputs (findings 1, 3, 4, 5, 7): each was accepted, hung,
+/// aborted, panicked or blamed the wrong key; `check` and `run` now refuse each with its key.
+#[test]
+fn out_of_range_bem_inputs_are_refused_with_the_key_named() {
+    let dir = scratch("bem-range");
+    let good = bem_case();
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("validation/data");
+    let geometry = std::fs::read_to_string(data.join("pptc_vp1304_geometry.csv")).unwrap();
+    let with_table = |name: &str, table: String| {
+        let file = dir.join(format!("{name}.csv"));
+        std::fs::write(&file, table).unwrap();
+        good.replace(
+            &data.join("pptc_vp1304_geometry.csv").display().to_string(),
+            &file.display().to_string(),
+        )
+    };
+    let with_experiment = |name: &str, j: &str| {
+        let file = dir.join(format!("{name}.csv"));
+        std::fs::write(
+            &file,
+            format!("dataset,n_rps,J,KT,KQ10\nsmp11_table4_n15,15,{j},0.5,1.0\n"),
+        )
+        .unwrap();
+        good.replace(
+            &data.join("pptc_open_water_experiment.csv").display().to_string(),
+            &file.display().to_string(),
+        )
+    };
+    let cap = data.join("pptc_vp1304_hubcap_openwater.csv");
+    let hub = |lines: &str| format!("{good}[bem.hub]\nnose_cap = \"{}\"\n{lines}\n", cap.display());
+    let key = |from: &str, to: &str| {
+        assert!(good.contains(from), "{from}");
+        good.replace(from, to)
+    };
+    let cases = [
+        (
+            "d-huge",
+            key("diameter_m = 0.25", "diameter_m = 1e20"),
+            "bem.diameter_m = 1e20",
+        ),
+        (
+            "d-tiny",
+            key("diameter_m = 0.25", "diameter_m = 1e-100"),
+            "bem.diameter_m = 1e-100",
+        ),
+        (
+            "revolutions",
+            key("wake_revolutions = 1.0", "wake_revolutions = 1e6"),
+            "bem.wake_revolutions = 1e6",
+        ),
+        (
+            "blades",
+            key("n_rps = 15.0", "n_rps = 15.0\nblades = 100000000"),
+            "bem.blades = 100000000",
+        ),
+        (
+            "blades-40",
+            key("n_rps = 15.0", "n_rps = 15.0\nblades = 40"),
+            "bem.blades = 40",
+        ),
+        (
+            "blades-16",
+            key("n_rps = 15.0", "n_rps = 15.0\nblades = 16"),
+            "neighbouring blades intersect",
+        ),
+        (
+            "steps",
+            key(
+                "wake_steps_per_revolution = 12",
+                "wake_steps_per_revolution = 100000000000",
+            ),
+            "bem.wake_steps_per_revolution = 1e11",
+        ),
+        (
+            "radial",
+            key("radial_panels = 6", "radial_panels = 100000000000"),
+            "bem.radial_panels = 100000000000",
+        ),
+        (
+            "radial-1",
+            key("radial_panels = 6", "radial_panels = 1"),
+            "bem.radial_panels = 1 ",
+        ),
+        (
+            "chordwise",
+            key("chordwise_panels = 12", "chordwise_panels = 1000"),
+            "bem.chordwise_panels = 1000",
+        ),
+        (
+            "budget",
+            key("chordwise_panels = 12", "chordwise_panels = 400").replace("radial_panels = 6", "radial_panels = 200"),
+            "estimated memory ≤ 4 GB",
+        ),
+        (
+            "align",
+            key("align_iterations = 1", "align_iterations = 100000000000"),
+            "bem.align_iterations = 1e11",
+        ),
+        ("n-fast", key("n_rps = 15.0", "n_rps = 1e200"), "bem.n_rps = 1e200"),
+        ("n-slow", key("n_rps = 15.0", "n_rps = 1e-200"), "bem.n_rps = 1e-200"),
+        ("j", key("j = 1.0", "j = 1e300"), "bem.j = 1e300"),
+        ("nose-10", hub("nose_base_x_m = 10.0"), "bem.hub.nose_base_x_m = 10 "),
+        (
+            "nose-far",
+            hub("nose_base_x_m = 1e300"),
+            "bem.hub.nose_base_x_m = 1e300",
+        ),
+        (
+            "circumferential",
+            hub("nose_base_x_m = -0.025\ncircumferential_panels = 100000000000"),
+            "bem.hub.circumferential_panels = 100000000000",
+        ),
+        (
+            "cylinder",
+            hub("nose_base_x_m = -0.025\ncylinder_panels = 100000000000"),
+            "bem.hub.cylinder_panels = 100000000000",
+        ),
+        (
+            "cylinder-0",
+            hub("nose_base_x_m = -0.025\ncylinder_panels = 0"),
+            "bem.hub.cylinder_panels = 0",
+        ),
+        (
+            "dataset-alone",
+            good.lines()
+                .filter(|l| !l.starts_with("experiment"))
+                .collect::<Vec<_>>()
+                .join("\n")
+                .replace(
+                    "n_rps = 15.0",
+                    "n_rps = 15.0\nexperiment_dataset = \"smp11_table4_n15\"",
+                ),
+            "give bem.experiment too",
+        ),
+        (
+            "experiment-negative",
+            with_experiment("negative", "-5"),
+            "column `J` = -5 is not an advance ratio",
+        ),
+        (
+            "experiment-huge",
+            with_experiment("huge", "1e300"),
+            "is not an advance ratio in (0, 5]",
+        ),
+        (
+            "thick",
+            with_table("thick", geometry.replace("13.5250", "1000")),
+            "`tmax_mm` = 1000 mm against `c_mm` = 45 mm",
+        ),
+        (
+            "repeated",
+            with_table("repeated", geometry.replace("0.350,43.750", "0.300,37.500")),
+            "station 2 (line 30) has r/R = 0.3 after 0.3",
+        ),
+    ];
+    for (name, text, needle) in cases {
+        let case = dir.join(format!("{name}.toml"));
+        std::fs::write(&case, text).unwrap();
+        for verb in ["check", "run"] {
+            let mut command = propwake();
+            command.arg(verb).arg(&case);
+            if verb == "run" {
+                command.arg("--out").arg(dir.join("out"));
+            }
+            let o = command.output().unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(!o.status.success() && err.contains(needle), "{verb} {name}: {err}");
+            assert!(
+                !err.contains("panicked") && !err.contains("nose_cap"),
+                "{verb} {name}: {err}"
+            );
+        }
+    }
+}
+
+/// Audit finding 2: `diameter_m` set only the radius, the table's chord, pitch, rake, thickness
+/// and camber stayed in absolute mm (D = 0.1 m: K_T 0.97; D = 1 m: −0.14). The table's lengths
+/// scale by D / D_table: without friction (the only Reynolds-number effect) the geometrically
+/// similar propeller at the same J has the same K_T and K_Q to rounding.
+#[test]
+fn a_scaled_propeller_is_geometrically_similar() {
+    let dir = scratch("bem-scale");
+    let inviscid = bem_case().replace("n_rps = 15.0", "n_rps = 15.0\nfriction = \"off\"");
+    let (_, table) = check_and_run(&dir, "table", &inviscid, "D = 0.25 m, the table's lengths × 1)");
+    let small = inviscid.replace("diameter_m = 0.25", "diameter_m = 0.1");
+    let (_, scaled) = check_and_run(&dir, "small", &small, "D = 0.1 m, the table's lengths × 0.4)");
+    let f = |s: &serde_json::Value, k: &str| s[k].as_f64().unwrap();
+    assert!((f(&table, "geometry_scale") - 1.0).abs() < 1e-15);
+    assert!((f(&scaled, "geometry_scale") - 0.4).abs() < 1e-15 && (f(&scaled, "diameter_m") - 0.1).abs() < 1e-15);
+    // The mesh scales by 0.4 exactly in each length; the sums round differently: a few ulps of
+    // the panel count's accumulation (measured 2e-14 relative).
+    for k in ["KT", "KQ10"] {
+        assert!(
+            (f(&scaled, k) / f(&table, k) - 1.0).abs() < 1e-10,
+            "{k}: {scaled} {table}"
+        );
+    }
+}
+
+/// Audit findings 5 and 6: a sweep whose last point failed left its first point's blade.vtk and
+/// circulation.csv beside the previous sweep's open_water.csv and summary.json, and J = 1e300
+/// failed as an "invalid wake" naming neither J nor the point; `--j -1` was a clap error.
+#[test]
+fn a_failed_sweep_writes_nothing_and_names_its_advance_ratio() {
+    let dir = scratch("bem-sweep");
+    let case = dir.join("prop.toml");
+    std::fs::write(&case, bem_case()).unwrap();
+    let out = dir.join("out");
+    let folder = out.join("prop");
+    let sweep = |js: &str| {
+        propwake()
+            .arg("sweep")
+            .arg(&case)
+            .arg("--j")
+            .arg(js)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    assert!(sweep("0.8,1.2").status.success());
+    let csv = std::fs::read(folder.join("open_water.csv")).unwrap();
+    let summary = std::fs::read(folder.join("summary.json")).unwrap();
+    for (js, needle) in [
+        ("1.0,1e300", "advance ratio 1e300"),
+        ("-1", "advance ratio -1 is invalid"),
+    ] {
+        let o = sweep(js);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(needle), "{js}: {err}");
+    }
+    assert!(!folder.join("blade.vtk").exists() && !folder.join("circulation.csv").exists());
+    assert!(std::fs::read(folder.join("open_water.csv")).unwrap() == csv);
+    assert!(std::fs::read(folder.join("summary.json")).unwrap() == summary);
+}
+
+/// Audit finding 4: η was reported (0.52) with K_T and K_Q both negative, and a one-panel radial
+/// mesh's K_T of the wrong sign came without a word. Past zero thrust η is null with a warning;
+/// a radial mesh coarser than 12 panels is flagged in `warnings`.
+#[test]
+fn an_undefined_efficiency_and_a_coarse_mesh_are_flagged() {
+    let dir = scratch("bem-flags");
+    let (_, summary) = check_and_run(&dir, "fast", &bem_case().replace("j = 1.0", "j = 2.2"), "fast: bem");
+    assert!(
+        summary["KT"].as_f64().unwrap() < 0.0 && summary["eta"].is_null(),
+        "{summary}"
+    );
+    let warnings: Vec<&str> = summary["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w.as_str().unwrap())
+        .collect();
+    assert!(
+        warnings.iter().any(|w| w.starts_with("eta is undefined")),
+        "{warnings:?}"
+    );
+    assert!(
+        warnings.iter().any(|w| w.starts_with("radial_panels = 6 is coarse")),
+        "{warnings:?}"
+    );
+}
