@@ -70,6 +70,32 @@ pub enum ParamError {
         /// Requested tolerance.
         tol: f64,
     },
+    /// A count of [`TuneConfig`](crate::TuneConfig) outside its range.
+    #[error("TuneConfig::{field} = {value} is outside {min}..={max}; {hint}")]
+    InvalidTuneCount {
+        /// The field's name.
+        field: &'static str,
+        /// The given value.
+        value: usize,
+        /// Smallest accepted value.
+        min: usize,
+        /// Largest accepted value.
+        max: usize,
+        /// What the field does and a typical value.
+        hint: &'static str,
+    },
+    /// A factor of [`TuneConfig`](crate::TuneConfig) that is not finite or below its minimum.
+    #[error("TuneConfig::{field} = {value:e} must be finite and ≥ {min:e}; {hint}")]
+    InvalidTuneFactor {
+        /// The field's name.
+        field: &'static str,
+        /// The given value.
+        value: f64,
+        /// Smallest accepted value.
+        min: f64,
+        /// What the field does and a typical value.
+        hint: &'static str,
+    },
     /// The tree depth limit must be in 1..=MAX_DEPTH.
     #[error("max_depth = {depth} is outside 1..={max}")]
     InvalidDepth {

@@ -110,11 +110,13 @@ impl<K: Kernel> Fmm<K> {
         Self::with_tolerance_config(kernel, eps, TuneConfig::default())
     }
 
-    /// [`with_tolerance`](Self::with_tolerance) with explicit settings of the tolerance mode.
+    /// [`with_tolerance`](Self::with_tolerance) with explicit settings of the tolerance mode,
+    /// checked by [`TuneConfig::validate`].
     pub fn with_tolerance_config(kernel: K, eps: f64, config: TuneConfig) -> Result<Self, FmmError> {
         if !(eps > 0.0 && eps < 1.0) {
             return Err(ParamError::InvalidTolerance { eps }.into());
         }
+        config.validate()?;
         let mut fmm = Self::new(kernel, FmmParams::default())?;
         fmm.tuner = Some(Tuner::new(eps, config));
         Ok(fmm)

@@ -66,6 +66,7 @@ use std::time::Instant;
 use rayon::prelude::{IntoParallelRefIterator, ParallelIterator};
 
 use crate::direct::{PairMode, PointField, SourceSoa, p2p};
+use crate::error::ParamError;
 use crate::evaluate::{MIN_TASKS, Stats};
 use crate::expansion::derivatives::{TENSOR_LANES, TensorLanesScratch, scaled_derivative_tensors_to_order_into};
 use crate::expansion::multi_index::n_coefficients;
@@ -96,7 +97,8 @@ pub enum Accuracy {
 /// Settings of tolerance mode.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TuneConfig {
-    /// Targets checked against the direct sum after each evaluation that chooses a setting.
+    /// Targets checked against the direct sum after each evaluation that chooses a setting (at
+    /// least [`MIN_CHECK`]).
     pub n_check: usize,
     /// Targets checked on a settled call: one that repeats the setting the previous checked call
     /// accepted. Its relative squared errors are averaged with those of the previous checks of
@@ -104,6 +106,7 @@ pub struct TuneConfig {
     /// estimate rests on as many targets as a full check at a quarter of the cost. The call's
     /// own small-sample estimate must pass too, so that a jump in the error is not averaged away;
     /// when either fails, the same evaluation gets a full check before the setting is rejected.
+    /// [`MIN_CHECK`]`..=n_check`.
     pub n_check_settled: usize,
     /// A settled call checks fewer than `n_check_settled` targets (but at least 32) when checking
     /// them would cost more than this fraction of the evaluation's predicted time. The check's
@@ -111,16 +114,109 @@ pub struct TuneConfig {
     /// itself, but the evaluation's cost per target is smallest at small N: at N = 10⁴ the 192
     /// targets (with the risky stratum) took 7 ms beside a 38 ms evaluation, at N = 10⁵ 6 %.
     pub settled_check_budget: f64,
-    /// Candidates must be predicted below ε / `choose_margin`.
+    /// Candidates must be predicted below ε / `choose_margin` (finite, ≥ 1).
     pub choose_margin: f64,
-    /// A result is accepted when its sampled error is below ε / `accept_margin`.
+    /// A result is accepted when its sampled error is below ε / `accept_margin` (finite, ≥ 1).
     pub accept_margin: f64,
     /// Evaluations per call at most (the last one is returned even if it misses ε).
     pub max_tries: usize,
-    /// Check every `check_every`-th call only (1 = every call); unchecked calls reuse the choice.
+    /// Check every `check_every`-th call only (1 = every call, at least 1); unchecked calls reuse
+    /// the choice.
     pub check_every: usize,
     /// Parallel mode of the evaluations and checks.
     pub par: Par,
+}
+
+/// Fewest targets of a full check ([`TuneConfig::n_check`]): below this a sample says little about
+/// a heavy-tailed error (even 256 targets were seen 2× low, see the module doc), and with none at
+/// all the estimate is of nothing (`n_check = 0` reported 6e-11 against true errors of 1e-6).
+pub const MIN_CHECK: usize = MIN_SETTLED_CHECK;
+
+/// Most evaluations of one call ([`TuneConfig::max_tries`]): each is a full FMM evaluation and
+/// its check, and a call that has not met ε after a few tries (the default is 4) is better given
+/// a larger ε or fixed parameters.
+pub const MAX_TRIES: usize = 32;
+
+impl TuneConfig {
+    /// Checks every field; returns the first problem.
+    ///
+    /// `n_check` in [`MIN_CHECK`]`..`, `n_check_settled` in [`MIN_CHECK`]`..=n_check`,
+    /// `settled_check_budget` finite and ≥ 0, `choose_margin` and `accept_margin` finite and ≥ 1
+    /// (a margin below 1 would accept, or aim at, an estimate above ε), `max_tries` in
+    /// `1..=`[`MAX_TRIES`], `check_every` ≥ 1.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let count = |field, value: usize, min, max, hint| {
+            if (min..=max).contains(&value) {
+                Ok(())
+            } else {
+                Err(ParamError::InvalidTuneCount {
+                    field,
+                    value,
+                    min,
+                    max,
+                    hint,
+                })
+            }
+        };
+        let factor = |field, value: f64, min: f64, hint| {
+            if value.is_finite() && value >= min {
+                Ok(())
+            } else {
+                Err(ParamError::InvalidTuneFactor {
+                    field,
+                    value,
+                    min,
+                    hint,
+                })
+            }
+        };
+        count(
+            "n_check",
+            self.n_check,
+            MIN_CHECK,
+            usize::MAX,
+            "the targets checked against the direct sum; the default is 512",
+        )?;
+        count(
+            "n_check_settled",
+            self.n_check_settled,
+            MIN_CHECK,
+            self.n_check,
+            "a settled call's check, at most n_check; the default is 128",
+        )?;
+        factor(
+            "settled_check_budget",
+            self.settled_check_budget,
+            0.0,
+            "the settled check's share of the evaluation time; the default is 0.1",
+        )?;
+        factor(
+            "choose_margin",
+            self.choose_margin,
+            1.0,
+            "candidates are predicted below eps / choose_margin; the default is 2",
+        )?;
+        factor(
+            "accept_margin",
+            self.accept_margin,
+            1.0,
+            "results are accepted below eps / accept_margin; the default is 2",
+        )?;
+        count(
+            "max_tries",
+            self.max_tries,
+            1,
+            MAX_TRIES,
+            "evaluations per call at most; the default is 4",
+        )?;
+        count(
+            "check_every",
+            self.check_every,
+            1,
+            usize::MAX,
+            "1 checks every call, k every k-th; the default is 1",
+        )
+    }
 }
 
 impl Default for TuneConfig {

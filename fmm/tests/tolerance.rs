@@ -244,3 +244,132 @@ fn bad_tolerances_are_rejected() {
         assert!(err.to_string().contains("tolerance"), "{err}");
     }
 }
+
+/// Audit item 1: `TuneConfig` was never validated, so `n_check: 0` reported `met` with an
+/// estimate of 6e-11 against true errors of 1e-6, a NaN or zero `choose_margin` picked p = 0, and
+/// an `accept_margin` ≤ 0 accepted anything. Every out-of-range field is now an error naming it,
+/// from `with_tolerance_config` and from `TuneConfig::validate`.
+#[test]
+fn invalid_tune_configs_are_rejected_naming_the_field() {
+    use vortex_fmm::tolerance::{MAX_TRIES, MIN_CHECK};
+    use vortex_fmm::{FmmError, ParamError, TuneConfig};
+    let base = TuneConfig::default();
+    assert_eq!(base.validate(), Ok(()));
+    let bad = [
+        ("n_check", TuneConfig { n_check: 0, ..base }),
+        (
+            "n_check",
+            TuneConfig {
+                n_check: MIN_CHECK - 1,
+                ..base
+            },
+        ),
+        (
+            "n_check_settled",
+            TuneConfig {
+                n_check_settled: 0,
+                ..base
+            },
+        ),
+        (
+            "n_check_settled",
+            TuneConfig {
+                n_check_settled: base.n_check + 1,
+                ..base
+            },
+        ),
+        (
+            "settled_check_budget",
+            TuneConfig {
+                settled_check_budget: f64::NAN,
+                ..base
+            },
+        ),
+        (
+            "settled_check_budget",
+            TuneConfig {
+                settled_check_budget: -0.1,
+                ..base
+            },
+        ),
+        (
+            "choose_margin",
+            TuneConfig {
+                choose_margin: f64::NAN,
+                ..base
+            },
+        ),
+        (
+            "choose_margin",
+            TuneConfig {
+                choose_margin: 0.0,
+                ..base
+            },
+        ),
+        (
+            "choose_margin",
+            TuneConfig {
+                choose_margin: f64::INFINITY,
+                ..base
+            },
+        ),
+        (
+            "accept_margin",
+            TuneConfig {
+                accept_margin: 0.0,
+                ..base
+            },
+        ),
+        (
+            "accept_margin",
+            TuneConfig {
+                accept_margin: -2.0,
+                ..base
+            },
+        ),
+        (
+            "accept_margin",
+            TuneConfig {
+                accept_margin: 0.5,
+                ..base
+            },
+        ),
+        ("max_tries", TuneConfig { max_tries: 0, ..base }),
+        (
+            "max_tries",
+            TuneConfig {
+                max_tries: MAX_TRIES + 1,
+                ..base
+            },
+        ),
+        ("check_every", TuneConfig { check_every: 0, ..base }),
+    ];
+    for (field, config) in bad {
+        let err = config.validate().expect_err(field);
+        let named = match &err {
+            ParamError::InvalidTuneCount { field, .. } | ParamError::InvalidTuneFactor { field, .. } => *field,
+            other => panic!("{field}: unexpected {other:?}"),
+        };
+        assert_eq!(named, field);
+        assert!(err.to_string().contains(field), "{err}");
+        let built = Fmm::with_tolerance_config(Gaussian::new(0.1).expect("valid"), 1e-6, config);
+        assert!(
+            // Compared as text: a NaN field makes the errors unequal under PartialEq.
+            matches!(&built, Err(FmmError::InvalidParams(e)) if e.to_string() == err.to_string()),
+            "{field}: {:?}",
+            built.err()
+        );
+    }
+    // The boundary values are accepted.
+    let edge = TuneConfig {
+        n_check: MIN_CHECK,
+        n_check_settled: MIN_CHECK,
+        settled_check_budget: 0.0,
+        choose_margin: 1.0,
+        accept_margin: 1.0,
+        max_tries: MAX_TRIES,
+        check_every: 1,
+        par: Par::Seq,
+    };
+    assert_eq!(edge.validate(), Ok(()));
+}
