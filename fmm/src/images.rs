@@ -38,9 +38,14 @@ impl Transform {
 
     /// The rotation by `angle` (radians, right-handed) about the line through `origin` along `axis`.
     ///
-    /// `axis` need not be normalised but must be non-zero (checked by the [`Images`] constructors).
+    /// `axis` need not be normalised and may have any finite length, from the smallest subnormal
+    /// to `f64::MAX` (it is scaled by a power of two before it is normalised). A zero axis has no
+    /// direction: it gives the identity (the [`Images`] constructors reject it with an error).
+    /// A non-finite argument gives a non-finite transform, which the evaluators reject.
     pub fn rotation_about(axis: Vec3, origin: Vec3, angle: f64) -> Self {
-        let a = axis.normalize();
+        let Some(a) = unit(axis) else {
+            return Self::identity();
+        };
         let (s, c) = angle.sin_cos();
         // Rodrigues: R = c I + s [a]× + (1 − c) a aᵀ.
         let cross = Mat3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0);
@@ -51,9 +56,15 @@ impl Transform {
         }
     }
 
-    /// The reflection in the plane through `point` with normal `normal` (non-zero).
+    /// The reflection in the plane through `point` with normal `normal`.
+    ///
+    /// `normal` may have any finite non-zero length, as the axis of
+    /// [`rotation_about`](Self::rotation_about). A zero normal has no plane: it gives the identity
+    /// (which is not a reflection: det R = +1; the [`Images`] constructors reject it with an error).
     pub fn reflection(normal: Vec3, point: Vec3) -> Self {
-        let n = normal.normalize();
+        let Some(n) = unit(normal) else {
+            return Self::identity();
+        };
         let rotation = Mat3::identity() - n * n.transpose() * 2.0;
         Self {
             rotation,
@@ -277,9 +288,28 @@ fn fill(
     }
 }
 
+/// `v / |v|` for a finite non-zero `v` of any magnitude (`None` for the zero vector).
+///
+/// `v` is first scaled by a power of two that brings its largest component near 1, which is exact,
+/// so |v|² can neither overflow (|v| ≳ 1.3e154 made `normalize` return zeros or NaN) nor lose its
+/// digits to underflow (|v| ≲ 1e-154), and for an ordinary `v` the result is bitwise that of
+/// `v.normalize()`.
+fn unit(v: Vec3) -> Option<Vec3> {
+    let largest = v.amax();
+    if largest == 0.0 {
+        return None;
+    }
+    // floor(log2) may be off by one at a power of two; the largest component then lies in
+    // [1/2, 4), as good. Two factors: 2^±1074 alone is outside the f64 range.
+    let e = largest.log2().floor() as i32;
+    let half = -e / 2;
+    let scaled = v * 2f64.powi(half) * 2f64.powi(-e - half);
+    Some(scaled.normalize())
+}
+
 fn check_direction(v: Vec3, what: &str) -> Result<(), FmmError> {
     check_point(v, what)?;
-    if v.norm_squared() == 0.0 {
+    if unit(v).is_none() {
         return Err(FmmError::InvalidImages(format!("the {what} is the zero vector")));
     }
     Ok(())
@@ -385,6 +415,57 @@ mod tests {
         assert!(Images::mirror(Vec3::new(f64::NAN, 0.0, 1.0), Vec3::zeros()).is_err());
         assert!(Images::lattice(&[Vec3::x()], &[1, 1]).is_err());
         assert!(Images::lattice(&[Vec3::x() * 1e308], &[10]).is_err());
+    }
+
+    /// Audit item 2: `normalize` squares the axis, so |axis| = 1e200 overflowed (a 3-fold rotation
+    /// became R = −I/2, a mirror R = I) and |axis| ≈ 1e-160 lost digits to underflow (≤ 1e-162 was
+    /// called the zero vector). Every finite non-zero length now gives the unit axis's transform,
+    /// to the TOL of the group relations (the scaling is exact, so in fact bitwise).
+    #[test]
+    fn axes_of_any_finite_length_give_the_same_transform() {
+        let origin = Vec3::new(0.3, -0.2, 0.1);
+        let axis = Vec3::new(0.0, 0.0, 1.0);
+        let rot = Images::rotational(3, axis, origin).expect("valid");
+        let mir = Images::mirror(axis, origin).expect("valid");
+        for scale in [1e200, 1e-160, 1e-200, 1e-320, f64::MAX, 5e-324] {
+            let r = Images::rotational(3, axis * scale, origin).expect("a non-zero axis");
+            let m = Images::mirror(axis * scale, origin).expect("a non-zero normal");
+            for (a, b) in r
+                .transforms()
+                .iter()
+                .zip(rot.transforms())
+                .chain(m.transforms().iter().zip(mir.transforms()))
+            {
+                assert!((a.rotation - b.rotation).amax() < TOL, "scale {scale:e}: {a:?}");
+                assert!((a.translation - b.translation).amax() < TOL, "scale {scale:e}: {a:?}");
+            }
+        }
+        let odd = Vec3::new(1.0, 2.0, -0.5);
+        let t = Transform::rotation_about(odd * 1e250, origin, 0.7);
+        let u = Transform::rotation_about(odd * 1e-250, origin, 0.7);
+        assert!((t.rotation - u.rotation).amax() < TOL);
+        assert!((t.rotation.transpose() * t.rotation - Mat3::identity()).amax() < TOL);
+        // Ordinary axes: exactly the plain normalisation (power-of-two scaling is exact).
+        for v in [odd, Vec3::new(3.0, -4.0, 12.0), Vec3::new(1e-3, 7.0, 0.0)] {
+            let n = unit(v).expect("non-zero");
+            assert_eq!(n.map(f64::to_bits), v.normalize().map(f64::to_bits));
+        }
+    }
+
+    /// A zero axis or normal has no direction: the public transforms give the identity instead of
+    /// NaN, and the constructors report it.
+    #[test]
+    fn zero_axes_give_the_identity_and_are_rejected_by_the_constructors() {
+        let p = Vec3::new(1.0, 2.0, 3.0);
+        assert!(Transform::rotation_about(Vec3::zeros(), p, 1.0).is_identity());
+        assert!(Transform::reflection(Vec3::zeros(), p).is_identity());
+        for e in [
+            Images::rotational(3, Vec3::zeros(), p).expect_err("zero axis"),
+            Images::mirror(Vec3::zeros(), p).expect_err("zero normal"),
+        ] {
+            assert!(e.to_string().contains("zero vector"), "{e}");
+        }
+        assert!(Images::mirror(Vec3::new(0.0, 1e-300, 0.0), p).is_ok());
     }
 
     #[test]
