@@ -16,7 +16,7 @@ use rayon::prelude::{IndexedParallelIterator, IntoParallelRefMutIterator, Parall
 
 use crate::error::FmmError;
 use crate::geom::{Mat3, Vec3};
-use crate::images::{ImageSources, Images};
+use crate::images::{ImageSources, Images, check_replicated};
 use crate::kernel::{Kernel, Output, PairFactors, Singular, switch_r2};
 use crate::params::{MAX_DEPTH, Par};
 use crate::sources::{Field, Sources, Targets};
@@ -597,12 +597,14 @@ pub fn evaluate_with_images<K: Kernel>(
     output: Output,
     par: Par,
 ) -> Result<Field, FmmError> {
+    images.validate()?;
     if images.is_trivial() {
         return evaluate(kernel, sources, targets, output, par);
     }
     validate_inputs(kernel, sources, &targets)?;
     let mut all = ImageSources::default();
     images.replicate_into(sources, &mut all);
+    check_replicated(sources.len(), &all.positions)?;
     let points = match targets {
         Targets::Sources => sources.positions,
         Targets::Points(p) => p,

@@ -118,6 +118,38 @@ pub enum FmmError {
         /// Index of the first offending element.
         index: usize,
     },
+    /// A finite input value beyond the supported magnitude ([`crate::sources::MAX_COORDINATE`]
+    /// for positions, [`crate::sources::MAX_STRENGTH`] for strengths).
+    #[error(
+        "{what} at index {index} has a component {value:e}, beyond ±{bound:e}: squared distances \
+         and strength sums would overflow f64; rescale the length or strength unit"
+    )]
+    OutOfRange {
+        /// Which input.
+        what: Quantity,
+        /// Index of the first offending element.
+        index: usize,
+        /// Its first component beyond the bound.
+        value: f64,
+        /// The bound on its magnitude.
+        bound: f64,
+    },
+    /// An image copy of a (valid) source beyond [`crate::sources::MAX_COORDINATE`], or not
+    /// finite: its transform moves it there.
+    #[error(
+        "source {index} of image copy {copy} lands at a coordinate {value:e}, beyond ±{bound:e}: \
+         keep the image offsets (rotation origin, mirror point, lattice vectors) within range"
+    )]
+    ImageOutOfRange {
+        /// Index of the source in the caller's array.
+        index: usize,
+        /// The image copy (0 is the modelled part; see [`crate::Images::transforms`]).
+        copy: usize,
+        /// Its first coordinate beyond the bound (possibly infinite or NaN).
+        value: f64,
+        /// The bound on its coordinates.
+        bound: f64,
+    },
     /// A mollified kernel was given a core size that is not strictly positive and finite.
     #[error(
         "invalid core size {value} (index {index}): a mollified kernel needs a finite core size > 0; \
@@ -145,6 +177,17 @@ pub enum FmmError {
     /// An image set that cannot be built (zero Z, a zero axis or normal, a non-finite point).
     #[error("invalid images: {0}")]
     InvalidImages(String),
+    /// An image set with more copies than [`crate::images::MAX_COPIES`].
+    #[error(
+        "{copies} image copies exceed the maximum {max}: every copy is a full set of sources in \
+         the tree; use fewer lattice counts or rotational copies"
+    )]
+    TooManyImages {
+        /// The number of copies asked for (saturated at `usize::MAX`).
+        copies: usize,
+        /// The largest supported number.
+        max: usize,
+    },
     /// The cutoff radius of a short-range pair sum ([`crate::pairs`]) is unusable.
     #[error(
         "invalid pair-sum cutoff {value}: it must be finite and > 0 with cutoff² a normal f64 \

@@ -8,7 +8,7 @@ use rayon::prelude::{IntoParallelIterator, ParallelIterator};
 use crate::direct::{PairMode, PointField, SourceSoa, validate_inputs};
 use crate::error::{FmmError, ParamError};
 use crate::expansion::MultiIndexTable;
-use crate::images::Images;
+use crate::images::{Images, check_replicated};
 use crate::kernel::gaussian::SINGULAR_BEYOND_SIGMAS;
 use crate::kernel::{Kernel, Output};
 use crate::params::{FmmParams, Par};
@@ -216,10 +216,15 @@ impl<K: Kernel> Fmm<K> {
     ) -> Result<Stats, FmmError> {
         let start = Instant::now();
         validate_inputs(&self.kernel, sources, &targets)?;
+        images.validate()?;
         let trivial = images.is_trivial();
         let mut all = std::mem::take(&mut self.ws.images);
         if !trivial {
             images.replicate_into(sources, &mut all);
+            if let Err(e) = check_replicated(sources.len(), &all.positions) {
+                self.ws.images = all;
+                return Err(e);
+            }
         }
         let (src, tgt) = if trivial {
             (*sources, targets)

@@ -15,7 +15,7 @@
 
 use crate::error::FmmError;
 use crate::geom::{Mat3, Vec3};
-use crate::sources::Sources;
+use crate::sources::{MAX_COORDINATE, Sources};
 
 /// An isometry x ↦ R x + t of space, with R orthogonal.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -138,13 +138,15 @@ impl Images {
     }
 
     /// Z-fold rotational periodicity about the line through `origin` along `axis`: the sources and
-    /// their Z − 1 copies rotated by 2πk/Z, k = 1..Z−1. `z = 1` is no images.
+    /// their Z − 1 copies rotated by 2πk/Z, k = 1..Z−1. `z = 1` is no images; at most
+    /// [`MAX_COPIES`].
     pub fn rotational(z: usize, axis: Vec3, origin: Vec3) -> Result<Self, FmmError> {
         if z == 0 {
             return Err(FmmError::InvalidImages(
                 "rotational images need Z ≥ 1 copies (Z = 1 is no images)".into(),
             ));
         }
+        check_copies(z)?;
         check_direction(axis, "rotation axis")?;
         check_point(origin, "rotation origin")?;
         let transforms = (0..z)
@@ -153,7 +155,9 @@ impl Images {
                 _ => Transform::rotation_about(axis, origin, std::f64::consts::TAU * k as f64 / z as f64),
             })
             .collect();
-        Ok(Self { transforms })
+        let out = Self { transforms };
+        out.validate()?;
+        Ok(out)
     }
 
     /// Mirror symmetry in the plane through `point` with normal `normal`: the sources and their
@@ -161,13 +165,16 @@ impl Images {
     pub fn mirror(normal: Vec3, point: Vec3) -> Result<Self, FmmError> {
         check_direction(normal, "mirror normal")?;
         check_point(point, "mirror point")?;
-        Ok(Self {
+        let out = Self {
             transforms: vec![Transform::identity(), Transform::reflection(normal, point)],
-        })
+        };
+        out.validate()?;
+        Ok(out)
     }
 
     /// A finite lattice of translations Σ_i n_i a_i with |n_i| ≤ `counts[i]`, for up to three
-    /// lattice vectors `vectors[i]`: (2c₁+1)(2c₂+1)(2c₃+1) copies, the untranslated one first.
+    /// lattice vectors `vectors[i]`: (2c₁+1)(2c₂+1)(2c₃+1) copies, the untranslated one first, at
+    /// most [`MAX_COPIES`] ([`FmmError::TooManyImages`] otherwise).
     pub fn lattice(vectors: &[Vec3], counts: &[usize]) -> Result<Self, FmmError> {
         if vectors.len() != counts.len() || vectors.len() > 3 {
             return Err(FmmError::InvalidImages(format!(
@@ -177,10 +184,15 @@ impl Images {
                 counts.len()
             )));
         }
+        let copies = counts
+            .iter()
+            .fold(1usize, |n, &c| n.saturating_mul(c.saturating_mul(2).saturating_add(1)));
+        check_copies(copies)?;
         let mut out = Self::none();
         for (a, &c) in vectors.iter().zip(counts) {
             check_direction(*a, "lattice vector")?;
             check_point(*a * c as f64, "largest lattice offset")?;
+            // c ≤ MAX_COPIES / 2 (checked above), so the conversion is exact.
             let c = c as i64;
             let row = Self {
                 transforms: std::iter::once(0)
@@ -198,13 +210,52 @@ impl Images {
 
     /// Every product `a ∘ b` of a transform of `self` and one of `other` (e.g. a Z-fold rotation
     /// with a mirror), the identity first.
+    ///
+    /// A product whose translation overflows (two offsets near `f64::MAX`) is kept here and
+    /// reported by [`validate`](Self::validate), which every evaluator calls;
+    /// [`try_combine`](Self::try_combine) reports it at once.
+    ///
+    /// # Panics
+    /// If the product has more than [`MAX_COPIES`] copies (use [`try_combine`](Self::try_combine)
+    /// to get an error instead).
     pub fn combine(&self, other: &Images) -> Images {
+        let copies = self.len().saturating_mul(other.len());
+        assert!(
+            copies <= MAX_COPIES,
+            "Images::combine: {copies} copies exceed MAX_COPIES = {MAX_COPIES}"
+        );
         let transforms = self
             .transforms
             .iter()
             .flat_map(|a| other.transforms.iter().map(move |b| a.after(b)))
             .collect();
         Images { transforms }
+    }
+
+    /// [`combine`](Self::combine), or an error when the product would have more than
+    /// [`MAX_COPIES`] copies or one of its transforms is not finite.
+    pub fn try_combine(&self, other: &Images) -> Result<Images, FmmError> {
+        check_copies(self.len().saturating_mul(other.len()))?;
+        let out = self.combine(other);
+        out.validate()?;
+        Ok(out)
+    }
+
+    /// Checks that there are at most [`MAX_COPIES`] copies and that every transform is finite
+    /// (the constructors' arguments are checked, but a product of two finite transforms can
+    /// overflow, and the fields of a [`Transform`] are public). The evaluators call it first.
+    pub fn validate(&self) -> Result<(), FmmError> {
+        check_copies(self.len())?;
+        let finite = |t: &Transform| t.rotation.iter().chain(t.translation.iter()).all(|v| v.is_finite());
+        match self.transforms.iter().position(|t| !finite(t)) {
+            Some(copy) => Err(FmmError::InvalidImages(format!(
+                "the transform of image copy {copy} is not finite (rotation {:?}, translation {:?}); \
+                 keep the image offsets well inside the f64 range",
+                self.transforms[copy].rotation.as_slice(),
+                self.transforms[copy].translation.as_slice()
+            ))),
+            None => Ok(()),
+        }
     }
 
     /// The transforms, the identity first.
@@ -268,6 +319,29 @@ impl Images {
     }
 }
 
+/// Checks the replicated `positions` ([`Images::replicate_into`] of `n_base` sources): every
+/// coordinate within ±[`MAX_COORDINATE`], else an error naming the caller's index, the copy and the
+/// first offending coordinate
+/// otherwise (an index into the replicated array would lie past the caller's).
+pub(crate) fn check_replicated(n_base: usize, positions: &[Vec3]) -> Result<(), FmmError> {
+    match positions
+        .iter()
+        .position(|p| !p.iter().all(|c| c.abs() <= MAX_COORDINATE))
+    {
+        Some(j) => Err(FmmError::ImageOutOfRange {
+            index: j % n_base,
+            copy: j / n_base,
+            value: positions[j]
+                .iter()
+                .copied()
+                .find(|c| !(c.abs() <= MAX_COORDINATE))
+                .unwrap_or(f64::NAN),
+            bound: MAX_COORDINATE,
+        }),
+        None => Ok(()),
+    }
+}
+
 fn fill(
     out: &mut Option<Vec<Vec3>>,
     input: Option<&[Vec3]>,
@@ -286,6 +360,20 @@ fn fill(
         }
         None => *out = None,
     }
+}
+
+/// Most copies (the modelled part included) of an image set: every copy is a full set of sources
+/// in the source tree, so a million of them is already far beyond any useful scene.
+pub const MAX_COPIES: usize = 1_000_000;
+
+fn check_copies(copies: usize) -> Result<(), FmmError> {
+    if copies > MAX_COPIES {
+        return Err(FmmError::TooManyImages {
+            copies,
+            max: MAX_COPIES,
+        });
+    }
+    Ok(())
 }
 
 /// `v / |v|` for a finite non-zero `v` of any magnitude (`None` for the zero vector).

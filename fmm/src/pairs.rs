@@ -150,7 +150,8 @@ impl PairWeight for Unweighted {
 /// # Errors
 /// [`FmmError::NonFinite`] for a NaN or infinite target ([`Quantity::TargetPosition`]) or source
 /// ([`Quantity::SourcePosition`]) position, naming the first index; [`FmmError::InvalidCutoff`] when
-/// `cutoff` is not finite and positive with a normal square. Both are checked before any work.
+/// `cutoff` is not finite and positive with a normal square; the errors of [`Images::validate`]
+/// (a non-finite transform). All are checked before any work.
 ///
 /// # Example
 /// PSE diffusion with five-fold rotational images, dα_p/dt = (2ν/σ²) Σ_q (V_p α_q − V_q α_p) η_σ(x_p − x_q)
@@ -253,6 +254,7 @@ where
 {
     check_vectors(targets, Quantity::TargetPosition)?;
     check_vectors(sources, Quantity::SourcePosition)?;
+    images.validate()?;
     let cutoff2 = check_cutoff(cutoff)?;
     let target_box = bounding_box(targets);
     let copies = Copies::near(&target_box, sources, images, first_image, cutoff, cutoff2);

@@ -4,6 +4,18 @@
 use crate::error::{FmmError, Quantity};
 use crate::geom::{Mat3, Vec3};
 
+/// Largest magnitude of a coordinate of a source or target position, and of an image copy of a
+/// source ([`crate::Images`]). Two points within it are less than 3.5e150 apart, so |x − y|² (about
+/// 1.2e301) and the tree's boxes stay finite: beyond |x − y| ≈ 1.3e154 the square overflows and the
+/// direct sum returns NaN. A wider scene needs a larger length unit.
+pub const MAX_COORDINATE: f64 = 1e150;
+
+/// Largest magnitude of a strength component (vortex strength, source strength, dipole moment).
+/// The field and its gradient are strengths times kernel factors, summed over the sources, and
+/// tolerance mode's check squares them: |α| = 1e308 gave a NaN field, 1e300 a NaN estimate. A
+/// larger strength needs a larger strength unit (the field is linear in the strengths).
+pub const MAX_STRENGTH: f64 = 1e150;
+
 /// Source particles: positions and any of vortex strengths α, scalar source strengths s and dipole
 /// moments m (all one per position). At least one kind should be given; none gives a zero field.
 ///
@@ -78,26 +90,24 @@ impl<'a> Sources<'a> {
         self.positions.is_empty()
     }
 
-    /// Checks lengths and finiteness; the first problem found is returned.
+    /// Checks lengths, finiteness and magnitudes (coordinates within ±[`MAX_COORDINATE`],
+    /// strength components within ±[`MAX_STRENGTH`]); the first problem found is returned.
     pub fn validate(&self) -> Result<(), FmmError> {
         let n = self.positions.len();
-        check_vectors(self.positions, Quantity::SourcePosition)?;
+        check_bounded(self.positions, Quantity::SourcePosition, MAX_COORDINATE)?;
         if let Some(a) = self.vortex {
             check_len(a.len(), n, Quantity::VortexStrength)?;
-            check_vectors(a, Quantity::VortexStrength)?;
+            check_bounded(a, Quantity::VortexStrength, MAX_STRENGTH)?;
         }
         if let Some(s) = self.source {
             check_len(s.len(), n, Quantity::SourceStrength)?;
-            if let Some(index) = s.iter().position(|v| !v.is_finite()) {
-                return Err(FmmError::NonFinite {
-                    what: Quantity::SourceStrength,
-                    index,
-                });
+            if let Some(index) = s.iter().position(|v| !(v.abs() <= MAX_STRENGTH)) {
+                return Err(out_of_range(Quantity::SourceStrength, index, s[index], MAX_STRENGTH));
             }
         }
         if let Some(m) = self.dipole {
             check_len(m.len(), n, Quantity::DipoleMoment)?;
-            check_vectors(m, Quantity::DipoleMoment)?;
+            check_bounded(m, Quantity::DipoleMoment, MAX_STRENGTH)?;
         }
         if let Some(sigma) = self.core_size {
             check_len(sigma.len(), n, Quantity::CoreSize)?;
@@ -117,6 +127,37 @@ fn check_len(got: usize, expected: usize, what: Quantity) -> Result<(), FmmError
         return Err(FmmError::LengthMismatch { what, expected, got });
     }
     Ok(())
+}
+
+/// The first vector of `v` with a component that is not finite ([`FmmError::NonFinite`]) or
+/// beyond ±`bound` ([`FmmError::OutOfRange`]).
+pub(crate) fn check_bounded(v: &[Vec3], what: Quantity, bound: f64) -> Result<(), FmmError> {
+    // One comparison per component, false for NaN: as cheap as the finiteness check alone.
+    match v.iter().position(|p| !p.iter().all(|c| c.abs() <= bound)) {
+        Some(index) => {
+            let bad = v[index]
+                .iter()
+                .copied()
+                .find(|c| !(c.abs() <= bound))
+                .unwrap_or(f64::NAN);
+            Err(out_of_range(what, index, bad, bound))
+        }
+        None => Ok(()),
+    }
+}
+
+/// [`FmmError::NonFinite`] for a non-finite offending `value`, [`FmmError::OutOfRange`] otherwise.
+fn out_of_range(what: Quantity, index: usize, value: f64, bound: f64) -> FmmError {
+    if value.is_finite() {
+        FmmError::OutOfRange {
+            what,
+            index,
+            value,
+            bound,
+        }
+    } else {
+        FmmError::NonFinite { what, index }
+    }
 }
 
 pub(crate) fn check_vectors(v: &[Vec3], what: Quantity) -> Result<(), FmmError> {
@@ -148,11 +189,11 @@ impl Targets<'_> {
         }
     }
 
-    /// Checks finiteness of explicit target points.
+    /// Checks that explicit target points are finite and within ±[`MAX_COORDINATE`].
     pub fn validate(&self) -> Result<(), FmmError> {
         match self {
             Targets::Sources => Ok(()),
-            Targets::Points(p) => check_vectors(p, Quantity::TargetPosition),
+            Targets::Points(p) => check_bounded(p, Quantity::TargetPosition, MAX_COORDINATE),
         }
     }
 }

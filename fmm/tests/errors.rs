@@ -445,3 +445,94 @@ fn an_evaluator_works_after_rejecting_inputs() {
         .0;
     assert_eq!(again, good);
 }
+
+/// Audit item 6: finite but huge inputs overflowed inside the sums: points more than 1.3e154
+/// apart gave a NaN direct sum (r² overflows), clouds spanning ±1.7e308 a NaN field, strengths of
+/// 1e308 a NaN field. Coordinates beyond ±MAX_COORDINATE and strength components beyond
+/// ±MAX_STRENGTH are now rejected with the quantity and index; at the bounds the field is finite.
+#[test]
+fn magnitudes_beyond_the_bounds_are_reported_with_their_index() {
+    use vortex_fmm::sources::{MAX_COORDINATE, MAX_STRENGTH};
+    let kernel = Gaussian::new(0.1).expect("valid sigma");
+    for index in INDICES {
+        let d = index % 3;
+        let cases: [(Quantity, Box<dyn Fn(&mut Inputs)>); 5] = [
+            (
+                Quantity::SourcePosition,
+                Box::new(|i: &mut Inputs| i.x[index][d] = -1.7e308),
+            ),
+            (
+                Quantity::TargetPosition,
+                Box::new(|i: &mut Inputs| i.targets[index][d] = 2.0 * MAX_COORDINATE),
+            ),
+            (
+                Quantity::VortexStrength,
+                Box::new(|i: &mut Inputs| i.alpha[index][d] = 1e308),
+            ),
+            (Quantity::SourceStrength, Box::new(|i: &mut Inputs| i.s[index] = -1e300)),
+            (
+                Quantity::DipoleMoment,
+                Box::new(|i: &mut Inputs| i.m[index][d] = 1.5 * MAX_STRENGTH),
+            ),
+        ];
+        for (what, spoil) in cases {
+            let mut inp = inputs();
+            spoil(&mut inp);
+            let value = match what {
+                Quantity::SourcePosition => inp.x[index][d],
+                Quantity::TargetPosition => inp.targets[index][d],
+                Quantity::VortexStrength => inp.alpha[index][d],
+                Quantity::SourceStrength => inp.s[index],
+                _ => inp.m[index][d],
+            };
+            let bound = match what {
+                Quantity::SourcePosition | Quantity::TargetPosition => MAX_COORDINATE,
+                _ => MAX_STRENGTH,
+            };
+            let expected = FmmError::OutOfRange {
+                what,
+                index,
+                value,
+                bound,
+            };
+            assert_rejected(&kernel, &inp.sources(), Targets::Points(&inp.targets), &expected);
+            assert_message(&expected, &what.to_string(), index);
+            assert!(expected.to_string().contains("e150"), "{expected}");
+        }
+    }
+    // A NaN before an out-of-range value in the same vector is reported as non-finite.
+    let mut inp = inputs();
+    inp.x[7] = Vec3::new(f64::NAN, 1e200, 0.0);
+    let expected = FmmError::NonFinite {
+        what: Quantity::SourcePosition,
+        index: 7,
+    };
+    assert_rejected(&Singular, &inp.sources(), Targets::Sources, &expected);
+}
+
+/// At the bounds themselves nothing overflows: two clusters at ±MAX_COORDINATE with strengths
+/// of MAX_STRENGTH give a finite field, from the FMM and from the direct sum.
+#[test]
+fn inputs_at_the_bounds_give_a_finite_field() {
+    use vortex_fmm::sources::{MAX_COORDINATE, MAX_STRENGTH};
+    let mut inp = inputs();
+    for (i, x) in inp.x.iter_mut().enumerate() {
+        let side = if i % 2 == 0 { 1.0 } else { -1.0 };
+        *x = Vec3::repeat(side * MAX_COORDINATE) - *x * (side * 1e140);
+    }
+    for a in &mut inp.alpha {
+        *a = Vec3::new(MAX_STRENGTH, -MAX_STRENGTH, MAX_STRENGTH);
+    }
+    let sources = Sources::new(&inp.x).with_vortex(&inp.alpha);
+    let kernel = Gaussian::new(1e140).expect("valid sigma");
+    let mut fmm = Fmm::new(kernel, FmmParams::with_order_theta(6, 0.5)).expect("valid");
+    let (field, _) = fmm
+        .evaluate(&sources, Targets::Sources, Output::VelocityGradient)
+        .expect("within the bounds");
+    let exact = direct::evaluate(&kernel, &sources, Targets::Sources, Output::VelocityGradient, Par::Seq)
+        .expect("within the bounds");
+    for f in [&field, &exact] {
+        assert!(f.velocity.iter().all(|u| u.iter().all(|c| c.is_finite())));
+        assert!(f.gradient.iter().all(|g| g.iter().all(|c| c.is_finite())));
+    }
+}

@@ -333,3 +333,112 @@ fn images_at_explicit_targets_equal_replicated_direct_sum() {
     let eg = rel_l2_mat(&field.gradient, &exact.gradient);
     assert!(eu < common::HIGH_TOL && eg < common::HIGH_TOL, "u {eu:e}, ∇u {eg:e}");
 }
+
+/// Audit item 3: `lattice(&[x], &[usize::MAX])` converted the count with `as i64`, which wrapped
+/// into no images or a translation of −9.2e18. Counts whose copies exceed `MAX_COPIES` (and
+/// rotational Z beyond it, and combinations beyond it) are now an error.
+#[test]
+fn image_sets_beyond_max_copies_are_rejected() {
+    use vortex_fmm::FmmError;
+    use vortex_fmm::images::MAX_COPIES;
+    for counts in [
+        vec![usize::MAX],
+        vec![usize::MAX / 2],
+        vec![1000, 1000],
+        vec![100, 100, 100],
+    ] {
+        let vectors = vec![Vec3::x(); counts.len()];
+        let err = Images::lattice(&vectors, &counts).expect_err("too many copies");
+        assert!(
+            matches!(err, FmmError::TooManyImages { copies, max: MAX_COPIES } if copies > MAX_COPIES),
+            "{counts:?}: {err}"
+        );
+    }
+    let err = Images::rotational(usize::MAX, Vec3::z(), Vec3::zeros()).expect_err("too many copies");
+    assert!(matches!(err, FmmError::TooManyImages { .. }), "{err}");
+    // At the cap and below: accepted, with the documented count.
+    assert_eq!(Images::lattice(&[Vec3::x()], &[12]).expect("valid").len(), 25);
+    let big = Images::lattice(&[Vec3::x(), Vec3::y()], &[300, 300]).expect("valid");
+    assert_eq!(big.len(), 601 * 601);
+    assert!(matches!(big.try_combine(&big), Err(FmmError::TooManyImages { .. })));
+}
+
+/// Audit item 4: a mirror through a point near `f64::MAX` had translation (∞, ∞, 0): a fixed
+/// evaluation returned Ok with a NaN field, and tolerance mode and the direct sum reported a
+/// "non-finite source position at index 3000" for 3000 sources. The constructors now reject a
+/// non-finite transform, as the evaluators do for an overflowing product.
+#[test]
+fn non_finite_transforms_are_rejected() {
+    use vortex_fmm::FmmError;
+    let err = Images::mirror(Vec3::new(1.0, 1.0, 0.0), Vec3::new(1e308, 1e308, 0.0)).expect_err("overflows");
+    assert!(
+        matches!(&err, FmmError::InvalidImages(m) if m.contains("copy 1") && m.contains("not finite")),
+        "{err}"
+    );
+    assert!(Images::rotational(3, Vec3::z(), Vec3::new(1.7e308, 0.0, 0.0)).is_err());
+    // Each lattice is finite, their product overflows: kept by `combine`, rejected on use.
+    let far = Images::lattice(&[Vec3::x() * 1e308], &[1]).expect("finite offsets");
+    let product = far.combine(&far);
+    assert!(matches!(far.try_combine(&far), Err(FmmError::InvalidImages(_))));
+    assert!(matches!(product.validate(), Err(FmmError::InvalidImages(_))));
+    let scene = Scene::new(50, 3, Vec3::zeros(), 1.0);
+    let sources = scene.sources();
+    let mut fmm = Fmm::new(Singular, FmmParams::default()).expect("valid");
+    let fixed = fmm.evaluate_with_images(&sources, Targets::Sources, &product, Output::Velocity);
+    assert!(matches!(fixed, Err(FmmError::InvalidImages(_))), "{fixed:?}");
+    let direct = direct::evaluate_with_images(
+        &Singular,
+        &sources,
+        Targets::Sources,
+        &product,
+        Output::Velocity,
+        Par::Seq,
+    );
+    assert!(matches!(direct, Err(FmmError::InvalidImages(_))), "{direct:?}");
+}
+
+/// Audit item 4 (second half): an image copy that a finite transform moves beyond the coordinate
+/// bound is reported with the caller's index and the copy, not with an index into the internal
+/// replicated array (past the caller's), by every evaluator.
+#[test]
+fn an_image_copy_out_of_range_names_the_source_and_the_copy() {
+    use vortex_fmm::FmmError;
+    use vortex_fmm::sources::MAX_COORDINATE;
+    let mut scene = Scene::new(3000, 4, Vec3::zeros(), 1.0);
+    scene.x[12] = Vec3::new(0.95 * MAX_COORDINATE, 0.0, 0.0);
+    // Copies: the identity, then the offsets −a and +a; only +a moves source 12 beyond the bound.
+    let images = Images::lattice(&[Vec3::x() * 0.1 * MAX_COORDINATE], &[1]).expect("valid");
+    let sources = scene.sources();
+    let expected = |r: Result<_, FmmError>| {
+        let err = r.expect_err("out of range");
+        assert!(
+            matches!(err, FmmError::ImageOutOfRange { index: 12, copy: 2, .. }),
+            "{err}"
+        );
+        assert!(err.to_string().contains("source 12 of image copy 2"), "{err}");
+    };
+    let mut fixed = Fmm::new(Gaussian::new(0.05).expect("valid"), FmmParams::default()).expect("valid");
+    expected(
+        fixed
+            .evaluate_with_images(&sources, Targets::Sources, &images, Output::Velocity)
+            .map(|_| ()),
+    );
+    let mut tol = Fmm::with_tolerance(Gaussian::new(0.05).expect("valid"), 1e-6).expect("valid");
+    expected(
+        tol.evaluate_with_images(&sources, Targets::Sources, &images, Output::Velocity)
+            .map(|_| ()),
+    );
+    let kernel = Gaussian::new(0.05).expect("valid");
+    expected(
+        direct::evaluate_with_images(&kernel, &sources, Targets::Sources, &images, Output::Velocity, Par::Seq)
+            .map(|_| ()),
+    );
+    // The evaluator is usable afterwards.
+    let ok = Images::lattice(&[Vec3::x() * 3.0], &[1]).expect("valid");
+    scene.x[12] = Vec3::new(0.5, 0.5, 0.5);
+    assert!(
+        fixed
+            .evaluate_with_images(&scene.sources(), Targets::Sources, &ok, Output::Velocity)
+            .is_ok()
+    );
+}
