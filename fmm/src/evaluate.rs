@@ -284,9 +284,13 @@ impl<K: Kernel> Fmm<K> {
                         },
                         field,
                     )
-                    .map(|(stats, est)| Stats {
-                        estimate: Some(est),
-                        ..stats
+                    .map(|(stats, est)| {
+                        // The returned try's (the best one when every try missed ε).
+                        *params = stats.params;
+                        Stats {
+                            estimate: Some(est),
+                            ..stats
+                        }
                     })
             }
         };

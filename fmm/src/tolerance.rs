@@ -19,7 +19,8 @@
 //!   per-term costs come from a microbenchmark of the real P2P and M2L kernels on this machine.
 //! * **Control.** The cheapest candidate whose predicted error is below ε/`choose_margin` is run; the
 //!   result is accepted when the sampled error is below ε/`accept_margin`, otherwise the model is
-//!   refitted and the next candidate run (at most `max_tries`). Both margins are 2: the accept
+//!   refitted and the next candidate run (at most `max_tries`; when all of them miss ε, the
+//!   try with the smallest estimate is returned, `met = false`). Both margins are 2: the accept
 //!   margin covers the sampled estimate's error (the trade study's own 500-target errors were
 //!   up to 1.7× the estimate), and a choice aimed lower than the acceptance test only buys a more
 //!   accurate, slower setting (ε/3 cost up to 2.9× the best fixed setting at N = 10⁴;
@@ -118,7 +119,8 @@ pub struct TuneConfig {
     pub choose_margin: f64,
     /// A result is accepted when its sampled error is below ε / `accept_margin` (finite, ≥ 1).
     pub accept_margin: f64,
-    /// Evaluations per call at most (the last one is returned even if it misses ε).
+    /// Evaluations per call at most, 1..=[`MAX_TRIES`] (when every one misses ε, the one with the
+    /// smallest estimated error is returned, with `met = false`).
     pub max_tries: usize,
     /// Check every `check_every`-th call only (1 = every call, at least 1); unchecked calls reuse
     /// the choice.
@@ -432,6 +434,9 @@ impl Tuner {
         let mut reference = direct_reference(kernel, problem, &sample, self.config.par)?;
         let mut t_check = t0.elapsed().as_secs_f64();
         let mut tries = 0;
+        // The failed try with the smallest estimate so far, returned if the tries run out and
+        // the last one is worse (a tight ε can fail every candidate, the last not the best).
+        let mut best: Option<(Stats, ErrorEstimate, Field)> = None;
         loop {
             tries += 1;
             let params = self.choose(gradient, problem.max_depth);
@@ -508,9 +513,25 @@ impl Tuner {
                     self.pool = None;
                 }
             }
-            if accepted || tries >= self.config.max_tries.max(1) {
+            if accepted {
                 self.last = Some(est);
                 return Ok((stats, est));
+            }
+            if tries >= self.config.max_tries.max(1) {
+                let (stats, est) = match best.filter(|b| b.1.max() <= est.max()) {
+                    Some((b_stats, mut b_est, b_field)) => {
+                        *field = b_field;
+                        b_est.tries = tries;
+                        b_est.t_check_s = est.t_check_s;
+                        (b_stats, b_est)
+                    }
+                    None => (stats, est),
+                };
+                self.last = Some(est);
+                return Ok((stats, est));
+            }
+            if best.as_ref().is_none_or(|b| est.max() < b.1.max()) {
+                best = Some((stats, est, field.clone()));
             }
         }
     }
@@ -1422,6 +1443,61 @@ mod tests {
                 .sum();
             assert_eq!(m2l_term_count(p), brute, "p = {p}");
         }
+    }
+
+    /// Audit item 5: when every try missed ε the last one was returned, even when an earlier try
+    /// had a smaller estimate. Here a stand-in evaluation returns the exact field times 1 + δ_k,
+    /// δ = 4e-8, 2e-8, 8e-8 (the relative error of try k, to rounding: 1e-3 of δ is far above
+    /// it), all above ε = 1e-9: the second try, its field and its estimate are returned.
+    #[test]
+    fn when_every_try_misses_the_best_one_is_returned() {
+        let c = crate::testing::cloud(crate::testing::Distribution::Uniform, 400, 3);
+        let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
+        let kernel = crate::Gaussian::new(c.h()).expect("valid");
+        let output = Output::VelocityGradient;
+        let exact =
+            crate::direct::evaluate(&kernel, &sources, crate::Targets::Sources, output, Par::Seq).expect("valid");
+        let problem = Problem {
+            sources: &sources,
+            targets: &c.positions,
+            output,
+            max_depth: crate::MAX_DEPTH,
+        };
+        let deltas = [4e-8, 2e-8, 8e-8];
+        let config = TuneConfig {
+            max_tries: deltas.len(),
+            par: Par::Seq,
+            ..TuneConfig::default()
+        };
+        let mut tuner = Tuner::new(1e-9, config);
+        let mut k = 0;
+        let mut field = Field::default();
+        let (stats, est) = tuner
+            .run(
+                &kernel,
+                &problem,
+                |params, field| {
+                    let scale = 1.0 + deltas[k];
+                    k += 1;
+                    field.velocity = exact.velocity.iter().map(|u| u * scale).collect();
+                    field.gradient = exact.gradient.iter().map(|g| g * scale).collect();
+                    let stats = Stats {
+                        params,
+                        n_m2l: k as u64,
+                        ..Stats::default()
+                    };
+                    (stats, Vec::new())
+                },
+                &mut field,
+            )
+            .expect("valid");
+        assert_eq!(k, 3);
+        assert!(!est.met);
+        assert_eq!(est.tries, 3);
+        assert_eq!(stats.n_m2l, 2, "the second try's stats");
+        assert!((est.max() - 2e-8).abs() < 2e-11, "{est:?}");
+        let got = field.velocity[7].norm() / exact.velocity[7].norm() - 1.0;
+        assert!((got - 2e-8).abs() < 1e-12, "the second try's field: {got:e}");
     }
 
     /// With the uniform sample covering every target once and the risky sample covering the risky
