@@ -54,6 +54,13 @@
 //! `tests/tolerance.rs` meets ε; the check costs n_check·N pair evaluations (10–50 % of the
 //! FMM's own pair count at N = 10⁴–10⁶ and 1e-3, hence the smaller check on settled calls).
 //!
+//! **Limit at tight ε.** The error model is geometric in p, but the mollified M2L between cells a
+//! few σ apart has a floor at p = [`MAX_ORDER`]: at N = 3000, uniform, σ = h, (20, 0.3, leaf 32)
+//! stalls at a ∇u error of 2.4e-10 while leaf 64 (nearly all direct) reaches 2.3e-14. When no
+//! candidate is predicted to meet ε (below about 1e-10) the choice falls back to the cheapest
+//! candidate at `MAX_ORDER` not yet failed, and when every try misses ε the best one is returned
+//! (`met = false`).
+//!
 //! **Risky stratum.** The worst tail comes from translations with the kernel's own (mollified)
 //! tensor between cells whose radii add up to more than a core size
 //! (`traversal::RISK_CORES`): at the MAC's worst separations that series converges more slowly
@@ -747,15 +754,37 @@ impl Tuner {
             }
             (Some((_, params)), None) => params,
             (None, Some(good)) => good,
-            (None, None) => FmmParams {
-                order: MAX_ORDER,
-                theta: THETAS[0],
-                leaf_size: LEAVES[0],
-                max_depth,
-                singular_tol: Some(self.singular_tol()),
-                par: self.config.par,
-            },
+            (None, None) => self.most_accurate(gradient, max_depth),
         }
+    }
+
+    /// The choice when no candidate is predicted to meet the target: at [`MAX_ORDER`], the
+    /// smallest predicted error among the candidates not yet failed, the cheapest of those (the
+    /// prediction does not see the leaf size). It was once a fixed (p 20, θ 0.3, leaf 32), tried
+    /// again after it failed: at ε = 1e-12, N = 3000, uniform, σ = h that setting's ∇u error
+    /// stalls at 2.4e-10 (139 704 translations with the mollified tensor between cells a few σ
+    /// apart, whose series p = 20 does not resolve), and the call ran it 4 times (41 s), while
+    /// leaf 64 (nearly all direct) reaches 2.3e-14 in 0.08 s.
+    fn most_accurate(&self, gradient: bool, max_depth: usize) -> FmmParams {
+        let params = |theta: f64, leaf_size: usize| FmmParams {
+            order: MAX_ORDER,
+            theta,
+            leaf_size,
+            max_depth,
+            singular_tol: Some(self.singular_tol()),
+            par: self.config.par,
+        };
+        let key = |c: &Counts| {
+            (
+                self.predict(MAX_ORDER, c.theta, gradient),
+                self.cost(c, MAX_ORDER, gradient),
+            )
+        };
+        self.counts
+            .iter()
+            .filter(|c| !self.failed.contains(&params(c.theta, c.leaf)))
+            .min_by(|a, b| key(a).partial_cmp(&key(b)).unwrap_or(std::cmp::Ordering::Equal))
+            .map_or(params(THETAS[0], LEAVES[0]), |c| params(c.theta, c.leaf))
     }
 
     /// [`FmmParams::singular_tol`] of every candidate.

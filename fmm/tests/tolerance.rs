@@ -373,3 +373,22 @@ fn invalid_tune_configs_are_rejected_naming_the_field() {
     };
     assert_eq!(edge.validate(), Ok(()));
 }
+
+/// Audit item 5: at ε = 1e-12 no candidate is predicted to meet ε/2, and the fallback was the fixed
+/// (p 20, θ 0.3, leaf 32), run again after it failed: 4 tries, 41 s, `met = false` at a ∇u error
+/// of 2.4e-10 (its mollified translations between cells a few σ apart do not converge by p = 20).
+/// The fallback now takes the cheapest setting at the largest order that has not failed, here
+/// leaf 64, which meets ε. The true errors are held to ε itself, as in the test above.
+#[test]
+fn a_tight_tolerance_is_met_without_repeating_a_failed_setting() {
+    let c = vortex_fmm::testing::cloud(Distribution::Uniform, 3000, 7);
+    let kernel = Gaussian::new(c.h()).expect("valid");
+    let sources = Sources::new(&c.positions).with_vortex(&c.alpha);
+    let exact = exact_field(&kernel, &sources);
+    let mut fmm = Fmm::with_tolerance(kernel, 1e-12).expect("valid");
+    let (stats, eu, eg) = evaluate_with_true_errors(&mut fmm, &sources, &exact);
+    let est = stats.estimate.expect("tolerance mode");
+    assert!(est.met, "{est:?} at {:?}", stats.params);
+    assert!(est.tries <= 2, "{est:?}");
+    assert!(eu <= 1e-12 && eg <= 1e-12, "u {eu:e} ∇u {eg:e} at {:?}", stats.params);
+}
