@@ -47,7 +47,7 @@ pub enum ParamError {
         max: usize,
     },
     /// θ must lie in [0, 1).
-    #[error("opening angle theta = {theta} is outside [0, 1); use e.g. 0.5 (smaller is more accurate)")]
+    #[error("opening angle theta = {theta:?} is outside [0, 1); use e.g. 0.5 (smaller is more accurate)")]
     InvalidTheta {
         /// Requested θ.
         theta: f64,
@@ -56,14 +56,14 @@ pub enum ParamError {
     #[error("leaf size must be at least 1 (got 0); typical values are 16..128")]
     ZeroLeafSize,
     /// A tolerance must lie in (0, 1).
-    #[error("tolerance eps = {eps} is outside (0, 1); ask for a relative L2 error such as 1e-6")]
+    #[error("tolerance eps = {eps:?} is outside (0, 1); ask for a relative L2 error such as 1e-6")]
     InvalidTolerance {
         /// Requested tolerance.
         eps: f64,
     },
     /// A singular-switch tolerance must lie in (0, 1).
     #[error(
-        "singular_tol = {tol} is outside (0, 1); give the relative error per particle pair accepted \
+        "singular_tol = {tol:?} is outside (0, 1); give the relative error per particle pair accepted \
          for the singular far field (e.g. 1e-7), or None for the kernel's own switch"
     )]
     InvalidSingularTol {
@@ -85,7 +85,7 @@ pub enum ParamError {
         hint: &'static str,
     },
     /// A factor of [`TuneConfig`](crate::TuneConfig) that is not finite or below its minimum.
-    #[error("TuneConfig::{field} = {value:e} must be finite and ≥ {min:e}; {hint}")]
+    #[error("TuneConfig::{field} = {value:?} must be finite and ≥ {min:?}; {hint}")]
     InvalidTuneFactor {
         /// The field's name.
         field: &'static str,
@@ -121,7 +121,7 @@ pub enum FmmError {
     /// A finite input value beyond the supported magnitude ([`crate::sources::MAX_COORDINATE`]
     /// for positions, [`crate::sources::MAX_STRENGTH`] for strengths).
     #[error(
-        "{what} at index {index} has a component {value:e}, beyond ±{bound:e}: squared distances \
+        "{what} at index {index} has a component {value:?}, beyond ±{bound:e}: squared distances \
          and strength sums would overflow f64; rescale the length or strength unit"
     )]
     OutOfRange {
@@ -137,7 +137,7 @@ pub enum FmmError {
     /// An image copy of a (valid) source beyond [`crate::sources::MAX_COORDINATE`], or not
     /// finite: its transform moves it there.
     #[error(
-        "source {index} of image copy {copy} lands at a coordinate {value:e}, beyond ±{bound:e}: \
+        "source {index} of image copy {copy} lands at a coordinate {value:?}, beyond ±{bound:e}: \
          keep the image offsets (rotation origin, mirror point, lattice vectors) within range"
     )]
     ImageOutOfRange {
@@ -150,10 +150,11 @@ pub enum FmmError {
         /// The bound on its coordinates.
         bound: f64,
     },
-    /// A mollified kernel was given a core size that is not strictly positive and finite.
+    /// A mollified kernel (or a pair weight) was given a core size that is not strictly positive
+    /// and finite, or one so small or large that the kernel's factors (1/(2σ²), σ⁻⁷) overflow.
     #[error(
-        "invalid core size {value} (index {index}): a mollified kernel needs a finite core size > 0; \
-         use the singular kernel for point vortices"
+        "invalid core size {value:?} (index {index}): {}",
+        core_size_problem(*.value)
     )]
     InvalidCoreSize {
         /// Index of the particle (0 for a uniform core size).
@@ -190,7 +191,7 @@ pub enum FmmError {
     },
     /// The cutoff radius of a short-range pair sum ([`crate::pairs`]) is unusable.
     #[error(
-        "invalid pair-sum cutoff {value}: it must be finite and > 0 with cutoff² a normal f64 \
+        "invalid pair-sum cutoff {value:?}: it must be finite and > 0 with cutoff² a normal f64 \
          (about 1.5e-154 ≤ cutoff ≤ 1.3e154); pass the interaction radius, e.g. 5σ for a Gaussian"
     )]
     InvalidCutoff {
@@ -199,7 +200,7 @@ pub enum FmmError {
     },
     /// The amplitude of a pair sum's radial weight ([`crate::pairs::GaussianWeight`]) is not finite.
     #[error(
-        "invalid pair-weight amplitude {value}: it must be finite; for the Gaussian core ζ_σ use \
+        "invalid pair-weight amplitude {value:?}: it must be finite; for the Gaussian core ζ_σ use \
          GaussianWeight::core(σ), whose amplitude (2π)^(-3/2) σ^(-3) overflows below σ ≈ 1e-103"
     )]
     InvalidWeightAmplitude {
@@ -223,8 +224,8 @@ pub enum FmmError {
     },
     /// A per-particle core size too far from the kernel's own for the pair factors' rescaling.
     #[error(
-        "core size {value} (index {index}) is more than 1e40 times larger or smaller than the \
-         kernel's core size {reference}: build the kernel with a core size near the particles'"
+        "core size {value:?} (index {index}) is more than 1e40 times larger or smaller than the \
+         kernel's core size {reference:?}: build the kernel with a core size near the particles'"
     )]
     CoreSizeOutOfRange {
         /// Index of the particle.
@@ -237,4 +238,15 @@ pub enum FmmError {
     /// A requested feature is not available in this version.
     #[error("unsupported: {0}")]
     Unsupported(&'static str),
+}
+
+/// What is wrong with an invalid core size: a non-finite or non-positive value, or a finite
+/// positive one outside what the kernel's factors can represent.
+fn core_size_problem(value: f64) -> &'static str {
+    if value.is_finite() && value > 0.0 {
+        "it is finite and positive, but the kernel's factors (such as 1/(2σ²)) overflow or \
+         underflow at this scale; rescale the length unit"
+    } else {
+        "a mollified kernel needs a finite core size > 0; use the singular kernel for point vortices"
+    }
 }

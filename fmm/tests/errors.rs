@@ -536,3 +536,37 @@ fn inputs_at_the_bounds_give_a_finite_field() {
         assert!(f.gradient.iter().all(|g| g.iter().all(|c| c.is_finite())));
     }
 }
+
+/// Audit item 8: messages printed f64 with `{}`, so 1e-200 appeared as a 200-digit decimal; and
+/// `GaussianWeight::new(1e-200, 1.0)` said it "needs a finite core size > 0" of a finite positive
+/// value (1/(2σ²) overflows). Values now print in their short form, and the message says which.
+#[test]
+fn messages_print_extreme_values_short_and_say_what_is_wrong() {
+    let tiny = -1e-200;
+    let messages = [
+        ParamError::InvalidTheta { theta: tiny }.to_string(),
+        ParamError::InvalidTolerance { eps: tiny }.to_string(),
+        ParamError::InvalidSingularTol { tol: tiny }.to_string(),
+        FmmError::InvalidCutoff { value: tiny }.to_string(),
+        FmmError::InvalidWeightAmplitude { value: -1e300 }.to_string(),
+        FmmError::InvalidCoreSize { index: 3, value: tiny }.to_string(),
+        FmmError::CoreSizeOutOfRange {
+            index: 3,
+            value: 1e-200,
+            reference: 1e-150,
+        }
+        .to_string(),
+    ];
+    for m in &messages {
+        assert!(m.contains("e-200") || m.contains("e300"), "{m}");
+        assert!(!m.contains("00000000"), "a long decimal: {m}");
+    }
+    let err = vortex_fmm::pairs::GaussianWeight::new(1e-200, 1.0).expect_err("1/(2σ²) overflows");
+    let m = err.to_string();
+    assert!(
+        m.contains("1e-200") && m.contains("finite and positive") && m.contains("rescale"),
+        "{m}"
+    );
+    let m = FmmError::InvalidCoreSize { index: 0, value: -1.0 }.to_string();
+    assert!(m.contains("needs a finite core size > 0"), "{m}");
+}
