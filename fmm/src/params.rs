@@ -21,6 +21,13 @@ pub enum Par {
 }
 
 /// Parameters of one FMM evaluation.
+///
+/// # Accuracy
+/// The error of a fixed setting depends on the targets, not on (p, θ) alone: the relative L2 error
+/// averages over the targets, and one target, one source, or points on a line see the MAC's
+/// worst-case pairs with nothing to average them against. At p = 10, θ = 0.5, 3000 sources give
+/// 2e-6 at the sources themselves and 1.5e-3 at one target. For a guaranteed (sampled and checked)
+/// error use tolerance mode ([`Fmm::with_tolerance`](crate::Fmm::with_tolerance)).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FmmParams {
     /// Expansion order p (an M2L at the MAC's limit keeps |k| + |m| ≤ p; better separated pairs a
