@@ -19,9 +19,9 @@
 //! field of that source cell, not the relative L2 error of the result, which is an average over
 //! the targets: a cloud's targets see mostly well-separated pairs and a large near field, while one
 //! target (or one source, or points on a line) can see the worst-case pairs alone. At p = 10,
-//! θ = 0.5, 3000 sources give a relative error of 2e-6 at the sources themselves but 1.5e-3 at
-//! one distant target. A fixed setting therefore has no guaranteed error; tolerance mode
-//! ([`crate::tolerance`]) measures it on the actual targets.
+//! θ = 0.5, 3000 sources give a relative error of 2e-6 at the sources themselves but 1.5e-3 at a
+//! single target (an audit's measurement). A fixed setting therefore has no guaranteed error;
+//! tolerance mode ([`crate::tolerance`]) measures it on the actual targets.
 //!
 //! **Order per pair.** A singular-kernel M2L truncated at |k| + |m| ≤ q errs by about ρ^(q+1−s)
 //! relative, ρ = (r_A + r_B)/d < θ, with s ≤ 2 orders lost to the gradient and to dipole sources.

@@ -456,7 +456,7 @@ fn magnitudes_beyond_the_bounds_are_reported_with_their_index() {
     let kernel = Gaussian::new(0.1).expect("valid sigma");
     for index in INDICES {
         let d = index % 3;
-        let cases: [(Quantity, Box<dyn Fn(&mut Inputs)>); 5] = [
+        let cases: [(Quantity, Spoil<'_>); 5] = [
             (
                 Quantity::SourcePosition,
                 Box::new(|i: &mut Inputs| i.x[index][d] = -1.7e308),
@@ -509,6 +509,9 @@ fn magnitudes_beyond_the_bounds_are_reported_with_their_index() {
     };
     assert_rejected(&Singular, &inp.sources(), Targets::Sources, &expected);
 }
+
+/// A change that spoils one input.
+type Spoil<'a> = Box<dyn Fn(&mut Inputs) + 'a>;
 
 /// At the bounds themselves nothing overflows: two clusters at ±MAX_COORDINATE with strengths
 /// of MAX_STRENGTH give a finite field, from the FMM and from the direct sum.
