@@ -619,7 +619,7 @@ impl BemCase {
             ));
         }
         Ok(Self {
-            name: file.name.unwrap_or_else(|| stem.to_string()),
+            name: case_name(path, file.name.as_deref(), stem)?,
             hub,
             geometry,
             rake_sign,
