@@ -16,9 +16,10 @@
 use super::{INV_4PI, Kernel, PairFactors};
 use crate::error::FmmError;
 
-/// Checks δ > 0 and finite.
+/// Checks δ > 0 and at most [`MAX_COORDINATE`](crate::sources::MAX_COORDINATE) (1e150, the bound
+/// on positions): beyond about 1.3e154, δ² overflows and every factor is NaN.
 fn check_core_size(delta: f64) -> Result<(), FmmError> {
-    if delta.is_finite() && delta > 0.0 {
+    if delta.is_finite() && delta > 0.0 && delta <= crate::sources::MAX_COORDINATE {
         Ok(())
     } else {
         Err(FmmError::InvalidCoreSize { index: 0, value: delta })
@@ -220,6 +221,19 @@ impl Kernel for WinckelmansLeonard {
 mod tests {
     use super::*;
     use crate::kernel::conformance::{ConformanceSpec, FarField, Origin, check};
+
+    /// A core beyond the bound on positions is refused: at 1.4e154 δ² overflowed and every factor
+    /// was NaN. At the bound itself the pair factors are finite.
+    #[test]
+    fn cores_beyond_the_coordinate_bound_are_refused() {
+        for delta in [1.4e154, 1e300, f64::MAX] {
+            assert!(RosenheadMoore::new(delta).is_err(), "{delta:e}");
+            assert!(WinckelmansLeonard::new(delta).is_err(), "{delta:e}");
+        }
+        let k = RosenheadMoore::new(crate::sources::MAX_COORDINATE).unwrap();
+        let f = k.pair_factors(1.0);
+        assert!(f.d1.is_finite() && f.d2.is_finite() && f.d3.is_finite(), "{f:?}");
+    }
 
     fn double_factorial_odd(n: usize) -> f64 {
         (1..=n).map(|i| (2 * i - 1) as f64).product()

@@ -110,6 +110,10 @@ fn saturate(x: f64) -> f64 {
 impl Gaussian {
     /// A Gaussian kernel of core size (standard deviation) σ.
     ///
+    /// Any finite σ > 0 is accepted, but where the core matters (pairs within about 8σ) the
+    /// factors σ⁻³ … σ⁻⁷ under- or overflow outside about 1e-40 ≤ σ ≤ 1e40: rescale the length
+    /// unit there. A tiny σ with ordinary distances is the singular limit and is exact.
+    ///
     /// # Errors
     /// [`FmmError::InvalidCoreSize`] (index 0) unless σ is finite and > 0.
     pub fn new(sigma: f64) -> Result<Gaussian, FmmError> {
