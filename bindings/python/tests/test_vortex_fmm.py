@@ -139,7 +139,7 @@ def test_per_particle_core_sizes(cloud):
     bad[3] = 0.0
     with pytest.raises(vf.InvalidCoreSizeError) as e:
         fmm.evaluate(x, alpha, core_sizes=bad)
-    assert message(e).startswith("invalid core size 0 (index 3)")
+    assert message(e).startswith("invalid core size 0.0 (index 3)")
     with pytest.raises(vf.LengthMismatchError):
         fmm.evaluate(x, alpha, core_sizes=cores[:-1])
     with pytest.raises(vf.InvalidCoreSizeError) as e:
