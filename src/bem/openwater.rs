@@ -428,10 +428,10 @@ pub const MAX_ADVANCE_RATIO: f64 = 5.0;
 /// chordwise count measured (validation/README.md, "radial panels").
 pub const MIN_RADIAL_PANELS: usize = 2;
 
-/// The radial panels from which K_T stays within 10 % of the 25-panel value on the PPTC at
-/// 60 chordwise panels and J = 1 (validation/README.md, "radial panels"); fewer run, with a
-/// warning.
-pub const RECOMMENDED_RADIAL_PANELS: usize = 12;
+/// The radial panels from which K_T stays within 4 % of the 25-panel value on the PPTC at
+/// 60 chordwise panels and J = 1 (−0.6, +2.0, +1.4, −3.5, +0.9 % at 9, 10, 11, 12, 16;
+/// validation/README.md, "radial panels"); fewer run, with a warning.
+pub const RECOMMENDED_RADIAL_PANELS: usize = 9;
 
 /// The memory an open-water computation may take (bytes, estimated by [`footprint`]).
 pub const MEMORY_BUDGET_BYTES: f64 = 4e9;
@@ -762,6 +762,34 @@ fn loads<S: Section>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_coarse_radial_mesh_gives_a_thrust_near_the_fine_one() {
+        // At 9–11 radial panels the tip strip's trailing-edge panels have nearly parallel grid
+        // directions; the surface gradient's 2 × 2 solve amplified its stencil errors there (K_p
+        // to −27 000, K_T −2.7 at 60 × 10) until such panels kept the chordwise derivative
+        // alone (`MIN_STENCIL_SIN2`). Without alignment, on three wake turns, the 60-chordwise K_T
+        // at 9, 10 and 11 strips is now +1.4, +3.1 and +2.2 % from the 25-strip value (measured);
+        // 10 % bounds a coarse mesh's discretisation error (the aligned case is within 4 % from 9
+        // strips) and catches the broken solve, which was 770 % off.
+        use crate::geometry::propeller::test_support::{pptc, pptc_blade};
+        let table = pptc();
+        let blade = pptc_blade(&table);
+        let ow = OpenWater {
+            revolutions: 1.0,
+            align_iterations: 0,
+            ..OpenWater::default()
+        };
+        let kt = |n_radial: usize| open_water(&blade, 30, n_radial, &ow).unwrap().kt;
+        let fine = kt(25);
+        for n_radial in [9, 10, 11] {
+            let coarse = kt(n_radial);
+            assert!(
+                (coarse / fine - 1.0).abs() < 0.1,
+                "{n_radial} strips: K_T {coarse} against {fine}"
+            );
+        }
+    }
 
     #[test]
     fn pptc_open_water_trends_on_a_coarse_mesh() {

@@ -536,6 +536,13 @@ pub fn solve_in_field_assembled(
     })
 }
 
+/// The least sin² of the angle between a panel's two grid directions for which
+/// [`surface_gradient`] combines both. On the PPTC's tip strip at 8–11 radial panels the
+/// trailing-edge panels' directions were within about 1.8° (sin² < 1e-3), and the solve with
+/// them gave K_p down to −27 000 and K_T of −2.7 (60 × 10); every panel of the 60 × 25 and finer
+/// meshes is above it, so their results are unchanged to the bit.
+const MIN_STENCIL_SIN2: f64 = 1e-3;
+
 /// The tangential gradient of the panel values `f` at panel `k`, from derivatives along the two
 /// grid directions. In each direction the parabola through the panel's centroid and two grid
 /// neighbours' (central where both exist, one-sided through the next two otherwise), in the arc
@@ -545,7 +552,8 @@ pub fn solve_in_field_assembled(
 /// a cap, a sharp leading edge) are not used. The directions are treated separately because
 /// panels of large aspect ratio (cosine spacing at the edges of a blade) have near chordwise and
 /// far spanwise neighbours: a joint least-squares fit lets the far neighbours' curvature error
-/// leak into the accurate direction. Zero when the two directions do not span the tangent plane.
+/// leak into the accurate direction. When the two directions are nearly parallel (sin² of their
+/// angle below [`MIN_STENCIL_SIN2`]) the derivative along the first (chordwise) one alone is kept.
 pub fn surface_gradient(mesh: &Mesh, f: &[f64], k: usize) -> Vec3 {
     let panel = &mesh.panels[k];
     let n = panel.normal;
@@ -590,8 +598,11 @@ pub fn surface_gradient(mesh: &Mesh, f: &[f64], k: usize) -> Vec3 {
     // g = a t1 + b t2 with g·t1 = g1, g·t2 = g2.
     let (a11, a12, a22) = (t1.dot(&t1), t1.dot(&t2), t2.dot(&t2));
     let det = a11 * a22 - a12 * a12;
-    if !(det > 1e-6 * a11 * a22) {
-        return Vec3::zeros();
+    if !(det > MIN_STENCIL_SIN2 * a11 * a22) {
+        // The two grid directions are nearly parallel (at a skewed tip's trailing edge): the 2 × 2
+        // solve would amplify the stencils' errors by 1/sin², so only the derivative along the
+        // first (chordwise) direction is kept.
+        return if a11 > 0.0 { t1 * (g1 / a11) } else { Vec3::zeros() };
     }
     let a = (a22 * g1 - a12 * g2) / det;
     let b = (a11 * g2 - a12 * g1) / det;

@@ -126,7 +126,7 @@ fn warnings(case: &BemCase, r: &OpenWaterResult) -> Vec<String> {
     let mut out = Vec::new();
     if case.n_radial < RECOMMENDED_RADIAL_PANELS {
         out.push(format!(
-            "radial_panels = {} is coarse: on the PPTC, K_T is within 10 % of the 25-panel value only from \
+            "radial_panels = {} is coarse: on the PPTC, K_T is within 4 % of the 25-panel value only from \
              {RECOMMENDED_RADIAL_PANELS} radial panels (validation/README.md)",
             case.n_radial
         ));
