@@ -541,7 +541,7 @@ pub fn solve_in_field_assembled(
 /// trailing-edge panels' directions were within about 1.8° (sin² < 1e-3), and the solve with
 /// them gave K_p down to −27 000 and K_T of −2.7 (60 × 10); every panel of the 60 × 25 and finer
 /// meshes is above it, so their results are unchanged to the bit.
-const MIN_STENCIL_SIN2: f64 = 1e-3;
+pub const MIN_STENCIL_SIN2: f64 = 1e-3;
 
 /// The tangential gradient of the panel values `f` at panel `k`, from derivatives along the two
 /// grid directions. In each direction the parabola through the panel's centroid and two grid
