@@ -1103,15 +1103,9 @@ impl VpmCase {
             }
         };
         let unit3 = |key: &str, a: [f64; 3]| {
-            let v = finite3(key, a)?;
-            // Scaled by the largest component first: |v| of [1e200, 1e200, 0] overflows and that
+            // `unit` scales by a power of two first: |v| of [1e200, 1e200, 0] overflows and that
             // of [1e-200, 1e-200, 0] underflows, while both are fine directions.
-            let largest = v.amax();
-            if largest > 0.0 {
-                Ok((v / largest).normalize())
-            } else {
-                Err(bad(key, format!("{a:?}"), "a non-zero direction"))
-            }
+            vortex_fmm::geom::unit(finite3(key, a)?).ok_or_else(|| bad(key, format!("{a:?}"), "a non-zero direction"))
         };
         let sigma = overlap * h;
         if v.rings.is_empty() {

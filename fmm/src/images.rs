@@ -14,7 +14,7 @@
 //! the 10 products, the identity first.
 
 use crate::error::FmmError;
-use crate::geom::{Mat3, Vec3};
+use crate::geom::{Mat3, Vec3, unit};
 use crate::sources::{MAX_COORDINATE, Sources};
 
 /// An isometry x ↦ R x + t of space, with R orthogonal.
@@ -374,25 +374,6 @@ fn check_copies(copies: usize) -> Result<(), FmmError> {
         });
     }
     Ok(())
-}
-
-/// `v / |v|` for a finite non-zero `v` of any magnitude (`None` for the zero vector).
-///
-/// `v` is first scaled by a power of two that brings its largest component near 1, which is exact,
-/// so |v|² can neither overflow (|v| ≳ 1.3e154 made `normalize` return zeros or NaN) nor lose its
-/// digits to underflow (|v| ≲ 1e-154), and for an ordinary `v` the result is bitwise that of
-/// `v.normalize()`.
-fn unit(v: Vec3) -> Option<Vec3> {
-    let largest = v.amax();
-    if largest == 0.0 {
-        return None;
-    }
-    // floor(log2) may be off by one at a power of two; the largest component then lies in
-    // [1/2, 4), as good. Two factors: 2^±1074 alone is outside the f64 range.
-    let e = largest.log2().floor() as i32;
-    let half = -e / 2;
-    let scaled = v * 2f64.powi(half) * 2f64.powi(-e - half);
-    Some(scaled.normalize())
 }
 
 fn check_direction(v: Vec3, what: &str) -> Result<(), FmmError> {

@@ -265,9 +265,15 @@ pub struct ErrorEstimate {
 }
 
 impl ErrorEstimate {
-    /// The larger of the two errors.
+    /// The larger of the two errors; +∞ when either is NaN (an estimate that failed must not
+    /// pass for a met tolerance: `f64::max` would drop the NaN).
     pub fn max(&self) -> f64 {
-        self.err_u.max(self.err_gradu.unwrap_or(0.0))
+        let g = self.err_gradu.unwrap_or(0.0);
+        if self.err_u.is_nan() || g.is_nan() {
+            f64::INFINITY
+        } else {
+            self.err_u.max(g)
+        }
     }
 }
 
@@ -506,7 +512,7 @@ impl Tuner {
                 // that still averages the earlier calls' checks; without the bias the next tries
                 // would creep up one order at a time and could run out (`max_tries`).
                 let predicted = self.model(params.order, params.theta, gradient);
-                if predicted > 0.0 && est.max() > predicted {
+                if predicted > 0.0 && est.max() > predicted && est.max().is_finite() {
                     self.bias *= est.max() / predicted;
                 }
                 self.failed.push(params);
@@ -1328,32 +1334,59 @@ struct CheckSums {
     n_checked: usize,
     /// Whether the extra risky sample was drawn (else every target counts as "other").
     stratified: bool,
+    /// The power of two that scales [u, ∇u] before squaring (the sums are of (scale·e)² and
+    /// (scale·f)²), so that a field beyond 1e154 does not overflow them: 1/2^⌊log₂ max‖f‖∞⌋ over
+    /// the references; exact, so that an ordinary field's estimate keeps its bits.
+    scale: [f64; 2],
+}
+
+/// 2^−⌊log₂ m⌋ for the largest magnitude `m` of a set of values (1 when it is zero or not
+/// finite), kept within the normal range.
+fn pow2_scale(m: f64) -> f64 {
+    if m.is_finite() && m > 0.0 {
+        2f64.powi(-(m.log2().floor() as i32).clamp(-1000, 1000))
+    } else {
+        1.0
+    }
 }
 
 impl CheckSums {
     /// The sums of `field` against `reference` at the uniform `sample`, with the risky stratum's
     /// extra sample when there is one.
     fn of(field: &Field, sample: &[usize], reference: &Field, strata: Option<&Strata<'_>>, gradient: bool) -> Self {
+        let largest = |r: &Field, q: usize| {
+            if q == 0 {
+                r.velocity.iter().map(|v| v.amax()).fold(0.0, f64::max)
+            } else {
+                r.gradient.iter().map(|g| g.amax()).fold(0.0, f64::max)
+            }
+        };
+        let scale = std::array::from_fn(|q| {
+            let extra = strata.map_or(0.0, |s| largest(s.extra_reference, q));
+            pow2_scale(largest(reference, q).max(extra))
+        });
         let mut c = CheckSums {
             stratified: strata.is_some(),
             n_uniform: sample.len(),
             n_checked: sample.len() + strata.map_or(0, |s| s.extra.len()),
+            scale,
             ..CheckSums::default()
         };
+        let [su, sg] = scale;
         let in_risky = |i: usize| strata.is_some_and(|s| s.risky.binary_search(&(i as u32)).is_ok());
         let mut add = |i: usize, reference: &Field, k: usize, uniform: bool| {
             let s = usize::from(!in_risky(i));
             if uniform || s == 0 {
                 c.count[s] += 1;
-                c.err[0][s] += (field.velocity[i] - reference.velocity[k]).norm_squared();
+                c.err[0][s] += ((field.velocity[i] - reference.velocity[k]) * su).norm_squared();
                 if gradient {
-                    c.err[1][s] += (field.gradient[i] - reference.gradient[k]).norm_squared();
+                    c.err[1][s] += ((field.gradient[i] - reference.gradient[k]) * sg).norm_squared();
                 }
             }
             if uniform {
-                c.norm[0] += reference.velocity[k].norm_squared();
+                c.norm[0] += (reference.velocity[k] * su).norm_squared();
                 if gradient {
-                    c.norm[1] += reference.gradient[k].norm_squared();
+                    c.norm[1] += (reference.gradient[k] * sg).norm_squared();
                 }
             }
         };
@@ -1372,9 +1405,13 @@ impl CheckSums {
     fn add(mut self, other: &Self) -> Self {
         debug_assert_eq!(self.stratified, other.stratified);
         for q in 0..2 {
-            self.norm[q] += other.norm[q];
+            // The common scale is the smaller one (the larger field); powers of two, so exact.
+            let common = self.scale[q].min(other.scale[q]);
+            let (mine, theirs) = ((common / self.scale[q]).powi(2), (common / other.scale[q]).powi(2));
+            self.scale[q] = common;
+            self.norm[q] = self.norm[q] * mine + other.norm[q] * theirs;
             for s in 0..2 {
-                self.err[q][s] += other.err[q][s];
+                self.err[q][s] = self.err[q][s] * mine + other.err[q][s] * theirs;
             }
         }
         for s in 0..2 {
@@ -1576,6 +1613,71 @@ mod tests {
         let once = CheckSums::of(&field, &all, &reference, Some(&strata), true);
         let twice = once.add(&once).estimate(&risky, n, true);
         assert!((twice.err_u / got.err_u - 1.0).abs() < 1e-12 && twice.n_pooled == 2 * got.n_pooled);
+    }
+
+    /// A NaN in either error makes the estimate's maximum +∞, so it fails every ε (f64::max
+    /// would have returned the other error).
+    #[test]
+    fn a_nan_error_never_passes_for_a_met_tolerance() {
+        let nan_grad = ErrorEstimate {
+            err_u: 1e-9,
+            err_gradu: Some(f64::NAN),
+            ..ErrorEstimate::default()
+        };
+        let nan_u = ErrorEstimate {
+            err_u: f64::NAN,
+            ..ErrorEstimate::default()
+        };
+        assert!(nan_grad.max().is_infinite() && nan_u.max().is_infinite());
+        let fine = ErrorEstimate {
+            err_u: 1e-9,
+            err_gradu: Some(3e-9),
+            ..ErrorEstimate::default()
+        };
+        assert!((fine.max() - 3e-9).abs() < 1e-24);
+    }
+
+    /// A check's estimate does not depend on the field's magnitude: fields of 1e±200 (whose
+    /// squares over- or underflow) give the estimate of the unit-sized one, also when a huge and
+    /// an ordinary check of one evaluation are added.
+    #[test]
+    fn check_estimates_are_free_of_the_field_s_scale() {
+        let n = 40;
+        let make = |scale: f64| {
+            let mut reference = Field::zeros(n, true);
+            let mut field = Field::zeros(n, true);
+            for i in 0..n {
+                let x = i as f64;
+                reference.velocity[i] = Vec3::new(1.0 + 0.1 * x, -0.5, 0.3 * x.sin()) * scale;
+                reference.gradient[i] = crate::geom::Mat3::from_fn(|r, c| (x + r as f64 - c as f64).cos()) * scale;
+                field.velocity[i] = reference.velocity[i] * (1.0 + 1e-4 * x.cos());
+                field.gradient[i] = reference.gradient[i] * (1.0 - 3e-5 * x.sin());
+            }
+            (field, reference)
+        };
+        let all: Vec<usize> = (0..n).collect();
+        let est = |scale: f64| {
+            let (field, reference) = make(scale);
+            CheckSums::of(&field, &all, &reference, None, true)
+        };
+        let unit = est(1.0).estimate(&[], n, true);
+        for scale in [1e200, 1e-200, 1e300] {
+            let got = est(scale).estimate(&[], n, true);
+            // The scaling by a power of two is exact; the data's own rounding (x·scale in f64,
+            // then the products) differs by a few ulps, far below 1e-12 of the estimate.
+            assert!(
+                (got.err_u / unit.err_u - 1.0).abs() < 1e-12,
+                "{scale}: {} vs {}",
+                got.err_u,
+                unit.err_u
+            );
+            let (g, u) = (got.err_gradu.unwrap_or(f64::NAN), unit.err_gradu.unwrap_or(1.0));
+            assert!((g / u - 1.0).abs() < 1e-12, "{scale}: {g} vs {u}");
+        }
+        // A huge check pooled with an ordinary one: the ordinary one's errors count for nothing
+        // next to the huge one's (relative to the total field), and nothing overflows.
+        let pooled = est(1e200).add(&est(1.0)).estimate(&[], n, true);
+        assert!((pooled.err_u / unit.err_u - 1.0).abs() < 1e-12, "{}", pooled.err_u);
     }
 
     /// Pooled checks average relative squared errors by sample size: a check of a field 10⁶×

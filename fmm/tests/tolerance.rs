@@ -392,3 +392,41 @@ fn a_tight_tolerance_is_met_without_repeating_a_failed_setting() {
     assert!(est.tries <= 2, "{est:?}");
     assert!(eu <= 1e-12 && eg <= 1e-12, "u {eu:e} ∇u {eg:e} at {:?}", stats.params);
 }
+
+/// Strengths at the engine's bound (1e150) make ∇u about 1e155, whose square overflows: the
+/// estimate's sums are scaled, so tolerance mode still meets ε and reports a finite estimate.
+/// The true errors are measured on the fields divided by the strength scale (their own squares
+/// would overflow too) and held to ε, as in the tests above.
+#[test]
+fn tolerance_mode_meets_eps_on_fields_whose_squares_overflow() {
+    let c = vortex_fmm::testing::cloud(Distribution::Uniform, 20_000, 7);
+    // The strongest component at 0.9e150, just inside the bound.
+    let big = 0.9e150 / c.alpha.iter().map(|a| a.amax()).fold(0.0, f64::max);
+    let alpha: Vec<Vec3> = c.alpha.iter().map(|a| a * big).collect();
+    // A cloud of side 1 cm: ∇u ∝ α/L³ grows by 1e6.
+    let positions: Vec<Vec3> = c.positions.iter().map(|x| x * 0.01).collect();
+    let kernel = Gaussian::new(0.01 * c.h()).expect("valid");
+    let sources = Sources::new(&positions).with_vortex(&alpha);
+    let exact = exact_field(&kernel, &sources);
+    let largest = exact.gradient.iter().map(|g| g.amax()).fold(0.0, f64::max);
+    assert!(largest > 1e154, "the test needs |∇u|² to overflow: {largest:e}");
+    let mut fmm = Fmm::with_tolerance(kernel, 1e-6).expect("valid");
+    let (field, stats) = fmm
+        .evaluate(&sources, Targets::Sources, Output::VelocityGradient)
+        .expect("valid");
+    let est = stats.estimate.expect("tolerance mode");
+    // Unscaled, Σ‖f‖² overflowed: err_u came out 0 and err_gradu NaN.
+    let eg_est = est.err_gradu.unwrap_or(f64::NAN);
+    assert!(
+        est.met && est.err_u > 0.0 && eg_est > 0.0 && eg_est.is_finite(),
+        "{est:?}"
+    );
+    let unscaled = |f: &Field| Field {
+        velocity: f.velocity.iter().map(|v| v / big).collect(),
+        gradient: f.gradient.iter().map(|g| g / big).collect(),
+    };
+    let (got, want) = (unscaled(&field), unscaled(&exact));
+    let eu = rel_l2_vec(&got.velocity, &want.velocity);
+    let eg = rel_l2_mat(&got.gradient, &want.gradient);
+    assert!(eu <= 1e-6 && eg <= 1e-6, "u {eu:e} ∇u {eg:e} at {:?}", stats.params);
+}
