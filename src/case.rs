@@ -653,6 +653,11 @@ const MAX_CHORDWISE_PANELS: usize = 400;
 /// The most radial panels (the paper: 25).
 const MAX_RADIAL_PANELS: usize = 200;
 
+/// The largest distance from the origin a particle may reach over a run (m): ten decades inside
+/// the engine's coordinate bound `vortex_fmm::sources::MAX_COORDINATE` = 1e150, for the ring's
+/// sampled cross-section and the velocities the particles induce on top of the free stream.
+const MAX_REACH_M: f64 = 1e140;
+
 /// The longest wake in revolutions (K_T changes little beyond 3).
 const MAX_WAKE_REVOLUTIONS: f64 = 20.0;
 
@@ -1243,13 +1248,34 @@ impl VpmCase {
                 lattice,
             }
         });
+        let freestream = finite3("vpm.freestream_m_s", v.freestream_m_s)?;
+        // The engine takes coordinates within ±1e150 (f64 squares of distances): the rings and
+        // the free stream's drift over the whole run must stay well inside, or the run would
+        // stop at its first step outside.
+        let reach = |r: &Ring| r.centre.amax() + r.radius;
+        let scene = rings.iter().map(reach).fold(0.0, f64::max);
+        if scene > MAX_REACH_M {
+            return Err(bad(
+                "vpm.rings.centre_m, radius_m",
+                format!("{scene:e} m"),
+                "rings within ±1e140 m of the origin (the engine's coordinates are bounded)",
+            ));
+        }
+        let drift = freestream.amax() * dt * v.steps as f64;
+        if scene + drift > MAX_REACH_M {
+            return Err(bad(
+                "vpm.freestream_m_s",
+                format!("{:?}: {drift:e} m in {} steps of {dt} s", v.freestream_m_s, v.steps),
+                "a free stream whose drift over the run keeps the particles within ±1e140 m",
+            ));
+        }
         Ok(VpmCase {
             name,
             steps: v.steps,
             dt,
             scheme,
             physics: Physics {
-                freestream: finite3("vpm.freestream_m_s", v.freestream_m_s)?,
+                freestream,
                 stretching,
                 viscosity: v.viscosity_m2_s,
                 subgrid_cs: v.subgrid_cs,
@@ -1451,6 +1477,12 @@ core_m = 0.1
         parse(&GOOD.replace("h_m = 0.05", "h_m = 0.05\nfmm_tolerance = 1e-12")).unwrap();
         let gone = error_of(&GOOD.replace("h_m = 0.05", "h_m = 0.05\ndelete_behind_m = -inf"));
         assert!(gone.contains("vpm.delete_behind_m"), "{gone}");
+        // A free stream of 1e300 m/s ran until the engine refused its first step's positions.
+        let fast = error_of(&GOOD.replace("h_m = 0.05", "h_m = 0.05\nfreestream_m_s = [1e300, 0, 0]"));
+        assert!(fast.contains("vpm.freestream_m_s") && fast.contains("drift"), "{fast}");
+        parse(&GOOD.replace("h_m = 0.05", "h_m = 0.05\nfreestream_m_s = [-1e6, 0, 0]")).unwrap();
+        let far = error_of(&format!("{GOOD}centre_m = [1e145, 0.0, 0.0]\n"));
+        assert!(far.contains("vpm.rings.centre_m"), "{far}");
     }
 
     /// `[x, y, z]` keys take three numbers, no more (serde's arrays dropped the rest), and a

@@ -214,6 +214,66 @@ fn a_blown_up_run_resumes_with_a_smaller_step() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("ring/summary.json")).unwrap()).unwrap();
     assert!(summary["stopped"].is_null() && summary["steps"] == 4, "{summary}");
+    // The failed step's Δt took no step: only the case's own is recorded.
+    assert_eq!(
+        summary["dt_segments"],
+        serde_json::json!([{"from_step": 1, "dt_s": 0.04}])
+    );
+    // Extended by two steps of half the length: both steps are recorded, and the time adds up.
+    let o = run(
+        &CASE
+            .replace("steps = 4", "steps = 6")
+            .replace("dt_s = 0.04", "dt_s = 0.02"),
+        true,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("ring/summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        summary["dt_segments"],
+        serde_json::json!([{"from_step": 1, "dt_s": 0.04}, {"from_step": 5, "dt_s": 0.02}]),
+        "{summary}"
+    );
+    let t_end = summary["t_end_s"].as_f64().unwrap_or(f64::NAN);
+    // 4 × 0.04 + 2 × 0.02 = 0.2, summed step by step in f64: a few ulps.
+    assert!((t_end - 0.2).abs() < 1e-14, "{t_end}");
+}
+
+/// A frame that cannot be written (here a folder in its place) stops the run after the
+/// checkpoint of its step is written, so `--resume` starts from that step, not from the last frame.
+#[test]
+fn a_frame_that_cannot_be_written_leaves_the_checkpoint_of_its_step() {
+    let dir = scratch("frame");
+    let case = dir.join("ring.toml");
+    let out = dir.join("out");
+    let run = |steps: usize, resume: bool| {
+        std::fs::write(&case, CASE.replace("steps = 4", &format!("steps = {steps}"))).unwrap();
+        let mut c = propwake();
+        c.arg("run").arg(&case).arg("--out").arg(&out);
+        if resume {
+            c.arg("--resume");
+        }
+        c.output().unwrap()
+    };
+    assert!(run(2, false).status.success());
+    let blocker = out.join("ring/particles_00004.vtk");
+    std::fs::create_dir_all(blocker.join("x")).unwrap();
+    let o = run(4, true);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains("frame 4 could not be written; the state after step 4 is in")
+            && err.contains("particles_00004.vtk"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&blocker).unwrap();
+    // The checkpoint is at step 4: nothing is left to resume.
+    let o = run(4, true);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("the checkpoint is at step 4"),
+        "{err}"
+    );
 }
 
 /// A fresh run removes the frames, summary and checkpoint an earlier run of the case left (a

@@ -22,8 +22,8 @@ use crate::case::VpmCase;
 use crate::output::write_atomic;
 
 /// The version of the checkpoint format; a file of another version is refused. Version 2 appends
-/// a checksum of the encoded state.
-pub const FORMAT_VERSION: u32 = 2;
+/// a checksum of the encoded state; version 3 records the time steps used (`dt_segments`).
+pub const FORMAT_VERSION: u32 = 3;
 
 /// FNV-1a, 64 bits: the fingerprint's hash and the file's checksum (a damaged or edited file, not
 /// an adversary, is what it guards against).
@@ -64,6 +64,9 @@ pub struct Checkpoint {
     pub time_split_s: [f64; 3],
     /// Wall time of the run so far (s).
     pub elapsed_s: f64,
+    /// The time steps so far: (first step, Δt in s) of each stretch run with one `dt_s` (a
+    /// resumed run may change it).
+    pub dt_segments: Vec<(usize, f64)>,
 }
 
 /// Why a checkpoint could not be written, read or resumed.

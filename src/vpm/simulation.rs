@@ -81,6 +81,7 @@ pub fn run(case: &VpmCase, out_root: &Path, progress: impl FnMut(&str)) -> Resul
         remeshes: Vec::new(),
         time_split_s: [0.0; 3],
         elapsed_s: 0.0,
+        dt_segments: Vec::new(),
     };
     let dir = out_root.join(&case.name);
     remove_stale_outputs(&dir)?;
@@ -158,6 +159,7 @@ pub fn resume(case: &VpmCase, out_root: &Path, progress: impl FnMut(&str)) -> Re
         remeshes,
         time_split_s: c.time_split_s,
         elapsed_s: c.elapsed_s,
+        dt_segments: c.dt_segments,
     };
     run_from(case, out_root, state, progress)
 }
@@ -173,6 +175,7 @@ struct State {
     remeshes: Vec<serde_json::Value>,
     time_split_s: [f64; 3],
     elapsed_s: f64,
+    dt_segments: Vec<(usize, f64)>,
 }
 
 impl State {
@@ -193,6 +196,7 @@ impl State {
             remeshes: serde_json::Value::from(self.remeshes.clone()).to_string(),
             time_split_s: self.time_split_s,
             elapsed_s: self.elapsed_s,
+            dt_segments: self.dt_segments.clone(),
         }
     }
 }
@@ -231,6 +235,14 @@ fn run_from(
             vtk::particles(p, t).as_bytes(),
         )
     };
+    // A resumed run may use another dt_s from its next step on; a stretch that took no step
+    // (its first step failed) is replaced.
+    if st.step < case.steps && st.dt_segments.last().is_none_or(|s| s.1.to_bits() != case.dt.to_bits()) {
+        if st.dt_segments.last().is_some_and(|s| s.0 > st.step) {
+            st.dt_segments.pop();
+        }
+        st.dt_segments.push((st.step + 1, case.dt));
+    }
     let mut failure = None;
     let (mut fmm_warned, mut dropped_warned) = (false, false);
     // The state before the step, for the checkpoint of a step that fails (the guard judges the
@@ -327,9 +339,17 @@ fn run_from(
         st.step = k;
         st.t = stepper.t;
         if case.output_every > 0 && k % case.output_every == 0 {
-            frame(k, &st.p, stepper.t)?;
-            write(dir.join("diagnostics.csv"), st.csv.as_bytes())?;
+            // The checkpoint first: a frame that cannot be written (a full disk) then stops a run
+            // that can resume from this step.
             save(&mut st, &rhs)?;
+            write(dir.join("diagnostics.csv"), st.csv.as_bytes())?;
+            if let Err(e) = frame(k, &st.p, stepper.t) {
+                progress(&format!(
+                    "frame {k} could not be written; the state after step {k} is in {}",
+                    checkpoint::path_in(&dir).display()
+                ));
+                return Err(e);
+            }
             progress(&format!(
                 "step {k}/{}: t = {:.4} s, {} particles, max|α| = {:.3e}, {:.2} s/step",
                 case.steps,
@@ -351,7 +371,9 @@ fn run_from(
     let json = json!({
         "case": case.name, "method": "vpm", "J": null, "KT": null, "KQ10": null, "eta": null,
         "steps": st.step_times.len(), "t_total_s": elapsed_before + start.elapsed().as_secs_f64(), "t_step_median_s": median,
-        "n_particles": d.n, "n_panels": 0, "t_end_s": stepper.t, "dt_s": case.dt, "z_images": case.z,
+        "n_particles": d.n, "n_panels": 0, "t_end_s": stepper.t, "dt_s": case.dt,
+        "dt_segments": st.dt_segments.iter().map(|&(from, dt)| json!({"from_step": from, "dt_s": dt})).collect::<Vec<_>>(),
+        "z_images": case.z,
         "sigma_m": case.sigma, "h_m": case.h,
         "fmm_tolerance": if fmm_setting.is_some() { None } else { Some(case.fmm_tolerance) }, "fmm_setting": fmm_setting,
         "time_split_s": {"fmm": t.fmm_s, "pair_sums": t.pairs_s, "rhs_other": t.other_s},
