@@ -1,6 +1,6 @@
-//! `propwake`: the propeller solver's command line (DESIGN §5.5). `run CASE` runs a case file
+//! `propwake`: the propeller solver's command line (DESIGN §5.5). `run [CASE]` runs a case file
 //! (`method = "vpm"`: free vortex particles; `method = "bem"`: a propeller in open water by the
-//! panel method) into `out/<case>/`; `sweep CASE --j …` runs a panel-method case at several
+//! panel method; without CASE the PPTC at J = 1.0, [`DEFAULT_CASE`]) into `out/<case>/`; `sweep CASE --j …` runs a panel-method case at several
 //! advance ratios (the open-water curve and its plot); `check CASE` validates a case file without
 //! running it; `ring` is the engine check: the on-axis velocity of a thin
 //! Gaussian vortex ring from the FMM, against the direct sum and u(z) = Γ R² / (2 (R² + z²)^{3/2}).
@@ -15,6 +15,10 @@ use propwake::vpm::simulation;
 
 use clap::{Parser, Subcommand};
 use vortex_fmm::{Fmm, FmmParams, Gaussian, Output, Par, Sources, Targets, Vec3, direct};
+
+/// The case `propwake run` runs without a case file, in the source tree the binary was built from
+/// (its data files are found relative to it, like any case's).
+const DEFAULT_CASE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/validation/cases/pptc_bem_j1.0.toml");
 
 #[derive(Parser)]
 #[command(
@@ -31,8 +35,10 @@ enum Command {
     /// Runs a case file (TOML) and writes out/<case>/summary.json and the method's fields
     /// (vpm: diagnostics.csv and VTK frames; bem: blade.vtk and circulation.csv).
     Run {
-        /// The case file, e.g. validation/cases/pptc_bem_j1.0.toml or ring_gaussian.toml.
-        case: PathBuf,
+        /// The case file, e.g. validation/cases/pptc_bem_j1.0.toml or ring_gaussian.toml. Without
+        /// one, the built-in default: the PPTC VP1304 at J = 1.0 by the panel method alone
+        /// (validation/cases/pptc_bem_j1.0.toml of this source tree; about 5 s).
+        case: Option<PathBuf>,
         /// Folder the case's output folder goes into.
         #[arg(long, default_value = "out")]
         out: PathBuf,
@@ -86,6 +92,15 @@ enum Command {
 fn main() -> ExitCode {
     match Cli::parse().command {
         Command::Run { case, out, resume } => {
+            let case = case.unwrap_or_else(|| {
+                let default = PathBuf::from(DEFAULT_CASE);
+                eprintln!(
+                    "no case file given: running the built-in default, {} (the PPTC VP1304 at J = 1.0 by the \
+                     panel method alone; DESIGN's hybrid default is not built yet)",
+                    default.display()
+                );
+                default
+            });
             let result = Case::load(&case).map_err(|e| e.to_string()).and_then(|c| match c {
                 Case::Vpm(c) if resume => {
                     simulation::resume(&c, &out, |line| eprintln!("{line}")).map_err(|e| e.to_string())

@@ -239,6 +239,29 @@ fn a_blown_up_run_resumes_with_a_smaller_step() {
     assert!((t_end - 0.2).abs() < 1e-14, "{t_end}");
 }
 
+/// `propwake run` without a case file runs the built-in default, the PPTC at J = 1.0 by the panel
+/// method, and says so. K_T within 3 % of the experiment's 0.3994 is the goal for this
+/// point (validation/README.md: +1.6 %).
+#[test]
+fn run_without_a_case_runs_the_built_in_default() {
+    let dir = scratch("default");
+    let o = propwake()
+        .arg("run")
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success() && err.contains("built-in default"), "{err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/pptc_bem_j1.0/summary.json")).unwrap()).unwrap();
+    let kt = summary["KT"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        summary["method"] == "bem" && (kt / 0.3994 - 1.0).abs() < 0.03,
+        "{summary}"
+    );
+}
+
 /// A frame that cannot be written (here a folder in its place) stops the run after the
 /// checkpoint of its step is written, so `--resume` starts from that step, not from the last frame.
 #[test]
