@@ -2,11 +2,21 @@
 //! outputs of DESIGN §6 (summary.json fields, one CSV row per step, VTK frames), and a bad case
 //! file reported with its key and a failing exit status.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn propwake() -> Command {
     Command::new(env!("CARGO_BIN_EXE_propwake"))
+}
+
+/// `propwake run CASE --out OUT`, with `--resume` if asked.
+fn run_case(case: &Path, out: &Path, resume: bool) -> std::process::Output {
+    let mut c = propwake();
+    c.arg("run").arg(case).arg("--out").arg(out);
+    if resume {
+        c.arg("--resume");
+    }
+    c.output().unwrap()
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -18,7 +28,7 @@ fn scratch(name: &str) -> PathBuf {
 
 /// Writes the case `name` with `text` into `dir`, checks it (its description contains `described`)
 /// and runs it into `dir/out`: its output folder and summary.json.
-fn check_and_run(dir: &std::path::Path, name: &str, text: &str, described: &str) -> (PathBuf, serde_json::Value) {
+fn check_and_run(dir: &Path, name: &str, text: &str, described: &str) -> (PathBuf, serde_json::Value) {
     let case = dir.join(format!("{name}.toml"));
     std::fs::write(&case, text).unwrap();
     let check = propwake().arg("check").arg(&case).output().unwrap();
@@ -119,14 +129,7 @@ fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
         std::fs::write(&case, text.replace("steps = 4", &format!("steps = {steps}"))).unwrap();
         case
     };
-    let run = |case: &std::path::Path, out: &str, resume: bool| {
-        let mut c = propwake();
-        c.arg("run").arg(case).arg("--out").arg(dir.join(out));
-        if resume {
-            c.arg("--resume");
-        }
-        c.output().unwrap()
-    };
+    let run = |case: &Path, out: &str, resume: bool| run_case(case, &dir.join(out), resume);
     let whole = write_case("ring", 4, &fixed);
     assert!(run(&whole, "whole", false).status.success());
     let half = write_case("ring", 2, &fixed);
@@ -164,7 +167,7 @@ fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
     assert_eq!(summary["fmm_setting"]["order"], 8);
     assert!(summary["fmm_tolerance"].is_null());
 
-    let fails_with = |case: &std::path::Path, out: &str, needle: &str| {
+    let fails_with = |case: &Path, out: &str, needle: &str| {
         let o = run(case, out, true);
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success() && err.contains(needle), "{needle}: {err}");
@@ -195,12 +198,7 @@ fn a_blown_up_run_resumes_with_a_smaller_step() {
     let out = dir.join("out");
     let run = |text: &str, resume: bool| {
         std::fs::write(&case, text).unwrap();
-        let mut c = propwake();
-        c.arg("run").arg(&case).arg("--out").arg(&out);
-        if resume {
-            c.arg("--resume");
-        }
-        c.output().unwrap()
+        run_case(&case, &out, resume)
     };
     let o = run(&CASE.replace("dt_s = 0.04", "dt_s = 40.0"), false);
     let err = String::from_utf8_lossy(&o.stderr);
@@ -271,12 +269,7 @@ fn a_frame_that_cannot_be_written_leaves_the_checkpoint_of_its_step() {
     let out = dir.join("out");
     let run = |steps: usize, resume: bool| {
         std::fs::write(&case, CASE.replace("steps = 4", &format!("steps = {steps}"))).unwrap();
-        let mut c = propwake();
-        c.arg("run").arg(&case).arg("--out").arg(&out);
-        if resume {
-            c.arg("--resume");
-        }
-        c.output().unwrap()
+        run_case(&case, &out, resume)
     };
     assert!(run(2, false).status.success());
     let blocker = out.join("ring/particles_00004.vtk");
@@ -433,7 +426,7 @@ fn bad_case_files_fail_with_the_key_named() {
 /// A coarse panel-method case (12 × 6 panels per blade, a short wake, 1 alignment iteration) on
 /// the PPTC table of the repository.
 fn bem_case() -> String {
-    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("validation/data");
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("validation/data");
     format!(
         r#"
 method = "bem"
@@ -498,7 +491,7 @@ fn bem_run_and_sweep_write_their_outputs() {
     assert!(kt.len() == 2 && kt[0] > kt[1], "thrust falls with J: {kt:?}");
     let png = std::fs::read(folder.join("open_water.png")).unwrap();
     // With the hub (its sector's panels join the blade's; the loads stay the blades').
-    let cap = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("validation/data/pptc_vp1304_hubcap_openwater.csv");
+    let cap = Path::new(env!("CARGO_MANIFEST_DIR")).join("validation/data/pptc_vp1304_hubcap_openwater.csv");
     let hub_case = dir.join("tiny_hub.toml");
     std::fs::write(
         &hub_case,
@@ -610,7 +603,7 @@ fn bad_bem_cases_fail_with_the_key_named() {
 fn out_of_range_bem_inputs_are_refused_with_the_key_named() {
     let dir = scratch("bem-range");
     let good = bem_case();
-    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("validation/data");
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("validation/data");
     let geometry = std::fs::read_to_string(data.join("pptc_vp1304_geometry.csv")).unwrap();
     let with_table = |name: &str, table: String| {
         let file = dir.join(format!("{name}.csv"));
