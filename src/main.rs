@@ -5,12 +5,13 @@
 //! running it; `ring` is the engine check: the on-axis velocity of a thin
 //! Gaussian vortex ring from the FMM, against the direct sum and u(z) = Γ R² / (2 (R² + z²)^{3/2}).
 
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use propwake::bem::study;
 use propwake::case::{BemCase, Case, VpmCase};
+use propwake::output::Progress;
 use propwake::vpm::simulation;
 
 use clap::{Parser, Subcommand};
@@ -101,11 +102,10 @@ fn main() -> ExitCode {
                 );
                 default
             });
+            let mut bar = StepBar::default();
             let result = Case::load(&case).map_err(|e| e.to_string()).and_then(|c| match c {
-                Case::Vpm(c) if resume => {
-                    simulation::resume(&c, &out, |line| eprintln!("{line}")).map_err(|e| e.to_string())
-                }
-                Case::Vpm(c) => simulation::run(&c, &out, |line| eprintln!("{line}")).map_err(|e| e.to_string()),
+                Case::Vpm(c) if resume => simulation::resume(&c, &out, |p| bar.report(p)).map_err(|e| e.to_string()),
+                Case::Vpm(c) => simulation::run(&c, &out, |p| bar.report(p)).map_err(|e| e.to_string()),
                 Case::Bem(_) if resume => Err(
                     "--resume continues particle-method runs (method = \"vpm\"); a panel-method run is \
                          a steady solution: run it without --resume"
@@ -113,6 +113,7 @@ fn main() -> ExitCode {
                 ),
                 Case::Bem(c) => study::run(&c, &out).map_err(|e| e.to_string()),
             });
+            bar.finish();
             report(result)
         }
         Command::Sweep { case, j, out } => report(
@@ -183,6 +184,50 @@ fn main() -> ExitCode {
 }
 
 /// Prints a run's summary JSON (stdout) and its folder (stderr), or its error.
+/// A particle-method run's progress on stderr: on a terminal a bar of the steps done, with the
+/// elapsed time and an estimate of the time left, and the run's lines printed above it; elsewhere
+/// (a log file, a pipe) the lines alone.
+#[derive(Default)]
+struct StepBar {
+    bar: Option<indicatif::ProgressBar>,
+}
+
+impl StepBar {
+    fn report(&mut self, p: Progress<'_>) {
+        match p {
+            Progress::Line(line) => match &self.bar {
+                Some(bar) => bar.println(line),
+                None => eprintln!("{line}"),
+            },
+            Progress::Step { done, total } => {
+                if self.bar.is_none() && std::io::stderr().is_terminal() {
+                    let bar = indicatif::ProgressBar::new(total as u64);
+                    let style = indicatif::ProgressStyle::with_template(
+                        "{wide_bar} step {pos}/{len}, {elapsed_precise} elapsed, about {eta_precise} left",
+                    );
+                    if let Ok(style) = style {
+                        bar.set_style(style);
+                    }
+                    // A resumed run starts part-way: its rate is measured from here.
+                    bar.set_position(done as u64);
+                    bar.reset_eta();
+                    self.bar = Some(bar);
+                }
+                if let Some(bar) = &self.bar {
+                    bar.set_position(done as u64);
+                }
+            }
+        }
+    }
+
+    /// Removes the bar before the run's result is printed.
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
 fn report(result: Result<propwake::output::RunSummary, String>) -> ExitCode {
     match result {
         Ok(summary) => {

@@ -603,3 +603,38 @@ fn subgrid_model_is_wired_conservative_and_dissipative() {
     let relative = -enstrophy_rate / enstrophy;
     assert!(relative > 1e-3 && relative < 1.0, "{relative}");
 }
+
+/// A run reports each finished step, in order, as `Progress::Step` (what the command line's bar
+/// shows), and its frames as lines; a resumed run continues the count where the checkpoint is.
+#[test]
+fn a_run_reports_every_step_in_order() {
+    use propwake::case::VpmCase;
+    use propwake::output::Progress;
+    use propwake::vpm::simulation;
+    let text = |steps: usize| {
+        format!(
+            "method = \"vpm\"\n[vpm]\nsteps = {steps}\ndt_s = 0.04\nfmm_tolerance = 1e-4\nh_m = 0.1\noutput_every = 2\n\
+             [[vpm.rings]]\nradius_m = 1.0\ncirculation_m2_s = 1.0\ncore_m = 0.15\n"
+        )
+    };
+    let out = std::env::temp_dir().join(format!("propwake-progress-{}", std::process::id()));
+    let case = |steps: usize| VpmCase::parse(&text(steps), std::path::Path::new("p.toml"), "p").expect("valid");
+    let mut steps = Vec::new();
+    let mut lines = 0;
+    simulation::run(&case(3), &out, |p| match p {
+        Progress::Step { done, total } => steps.push((done, total)),
+        Progress::Line(_) => lines += 1,
+    })
+    .expect("runs");
+    assert_eq!(steps, [(1, 3), (2, 3), (3, 3)]);
+    assert_eq!(lines, 1, "one frame line (step 2)");
+    steps.clear();
+    simulation::resume(&case(5), &out, |p| {
+        if let Progress::Step { done, total } = p {
+            steps.push((done, total));
+        }
+    })
+    .expect("resumes");
+    assert_eq!(steps, [(4, 5), (5, 5)]);
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -5,6 +5,7 @@
 //! * [`plot`]: PNG plots (the open-water curve against the experiment).
 //! * [`checkpoint`]: the state of a particle-method run, from which it resumes.
 //! * [`write_atomic`]: the one way files are written.
+//! * [`Progress`]: what a run reports while it goes.
 
 pub mod checkpoint;
 pub mod plot;
@@ -12,6 +13,20 @@ pub mod vtk;
 
 use std::io::Write;
 use std::path::Path;
+
+/// What a particle-method run reports as it goes, for a progress bar and the user's log.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Progress<'a> {
+    /// `done` of the run's `total` steps are finished (also on a resumed run's first report).
+    Step {
+        /// Steps finished.
+        done: usize,
+        /// The case's steps.
+        total: usize,
+    },
+    /// A line for the user: a frame written, a warning, why the run stopped.
+    Line(&'a str),
+}
 
 /// What a finished run reports.
 #[derive(Clone, Debug)]

@@ -16,7 +16,7 @@ use vortex_fmm::Vec3;
 
 use crate::case::{LatticeKind, VpmCase};
 use crate::output::checkpoint::{self, Checkpoint, CheckpointError};
-use crate::output::{vtk, write_atomic};
+use crate::output::{Progress, vtk, write_atomic};
 use crate::vpm::diagnostics::{BlowUpGuard, Diagnostics};
 use crate::vpm::error::VpmError;
 use crate::vpm::{Particles, Rhs, Stepper};
@@ -56,15 +56,21 @@ pub use crate::output::RunSummary;
 /// A redistribution that drops more than this fraction of Σ|α| is reported as a warning.
 const DROPPED_WARNING: f64 = 0.01;
 
+/// Reports `line` to `progress`.
+fn say(progress: &mut impl FnMut(Progress<'_>), line: &str) {
+    progress(Progress::Line(line));
+}
+
 fn write(path: PathBuf, bytes: &[u8]) -> Result<(), RunError> {
     write_atomic(&path, bytes).map_err(|source| RunError::Output { path, source })
 }
 
-/// Runs `case`, writing into `out_root/<case name>/`; `progress` receives one line per frame.
+/// Runs `case`, writing into `out_root/<case name>/`; `progress` receives each finished step and
+/// a line per frame and per warning.
 ///
 /// # Errors
 /// [`RunError`]: the particle method stopped, or an output could not be written.
-pub fn run(case: &VpmCase, out_root: &Path, progress: impl FnMut(&str)) -> Result<RunSummary, RunError> {
+pub fn run(case: &VpmCase, out_root: &Path, progress: impl FnMut(Progress<'_>)) -> Result<RunSummary, RunError> {
     let mut p = Particles::new(case.sigma)?;
     for ring in &case.rings {
         ring.add_to(&mut p)?;
@@ -132,7 +138,7 @@ fn remove_stale_outputs(dir: &Path) -> Result<(), RunError> {
 /// # Errors
 /// As [`run`], and [`RunError::Checkpoint`] for a missing, corrupt or foreign checkpoint,
 /// [`RunError::NothingToResume`] when it is already at the last step.
-pub fn resume(case: &VpmCase, out_root: &Path, progress: impl FnMut(&str)) -> Result<RunSummary, RunError> {
+pub fn resume(case: &VpmCase, out_root: &Path, progress: impl FnMut(Progress<'_>)) -> Result<RunSummary, RunError> {
     let c = Checkpoint::read_for(&checkpoint::path_in(&out_root.join(&case.name)), case)?;
     if c.step >= case.steps {
         return Err(RunError::NothingToResume {
@@ -206,7 +212,7 @@ fn run_from(
     case: &VpmCase,
     out_root: &Path,
     mut st: State,
-    mut progress: impl FnMut(&str),
+    mut progress: impl FnMut(Progress<'_>),
 ) -> Result<RunSummary, RunError> {
     let dir = out_root.join(&case.name);
     let start = Instant::now();
@@ -266,11 +272,14 @@ fn run_from(
                     VpmError::BlowUp { .. } | VpmError::TimeStepTooLarge { .. } => " (resume with a smaller dt_s)",
                     _ => "",
                 };
-                progress(&format!(
-                    "step {k} failed; the state after step {} is in {}{hint}",
-                    st.step,
-                    checkpoint::path_in(&dir).display()
-                ));
+                say(
+                    &mut progress,
+                    &format!(
+                        "step {k} failed; the state after step {} is in {}{hint}",
+                        st.step,
+                        checkpoint::path_in(&dir).display()
+                    ),
+                );
                 failure = Some(e);
                 break;
             }
@@ -309,7 +318,7 @@ fn run_from(
                     100.0 * rep.dropped_fraction,
                     r.threshold
                 );
-                progress(&format!("warning: {w}"));
+                say(&mut progress, &format!("warning: {w}"));
                 st.warnings.push(w);
             }
             changed = true;
@@ -333,31 +342,41 @@ fn run_from(
             ));
         }
         for w in warnings {
-            progress(&format!("warning: {w}"));
+            say(&mut progress, &format!("warning: {w}"));
             st.warnings.push(w);
         }
         st.step = k;
         st.t = stepper.t;
+        progress(Progress::Step {
+            done: k,
+            total: case.steps,
+        });
         if case.output_every > 0 && k % case.output_every == 0 {
             // The checkpoint first: a frame that cannot be written (a full disk) then stops a run
             // that can resume from this step.
             save(&mut st, &rhs)?;
             write(dir.join("diagnostics.csv"), st.csv.as_bytes())?;
             if let Err(e) = frame(k, &st.p, stepper.t) {
-                progress(&format!(
-                    "frame {k} could not be written; the state after step {k} is in {}",
-                    checkpoint::path_in(&dir).display()
-                ));
+                say(
+                    &mut progress,
+                    &format!(
+                        "frame {k} could not be written; the state after step {k} is in {}",
+                        checkpoint::path_in(&dir).display()
+                    ),
+                );
                 return Err(e);
             }
-            progress(&format!(
-                "step {k}/{}: t = {:.4} s, {} particles, max|α| = {:.3e}, {:.2} s/step",
-                case.steps,
-                stepper.t,
-                d.n,
-                d.max_alpha,
-                st.step_times.last().copied().unwrap_or(0.0)
-            ));
+            say(
+                &mut progress,
+                &format!(
+                    "step {k}/{}: t = {:.4} s, {} particles, max|α| = {:.3e}, {:.2} s/step",
+                    case.steps,
+                    stepper.t,
+                    d.n,
+                    d.max_alpha,
+                    st.step_times.last().copied().unwrap_or(0.0)
+                ),
+            );
         }
     }
     write(dir.join("diagnostics.csv"), st.csv.as_bytes())?;
