@@ -15,8 +15,11 @@
  *     Vortex particles: u = curl sum G alpha_p; sources and dipoles: u = -grad (sum s_p G + m_p . grad_y G).
  *   - Every function returns a status (VFMM_OK = 0 on success). On failure nothing is written to
  *     the outputs, and vfmm_last_error() gives the message (per thread, like errno).
- *   - Handles are opaque; free each one once. A handle may be used by one thread at a time;
- *     different handles may be used concurrently.
+ *   - Handles are opaque; free each one once. Calls on one handle from several threads run one at
+ *     a time (each waits for the other); different handles run concurrently. A freed handle is
+ *     refused with VFMM_ERR_INVALID_HANDLE (freeing it again is ignored), unless its address has
+ *     been reused by a new handle since.
+ *   - Output arrays must not overlap the input arrays or each other (VFMM_ERR_ALIASING).
  *   - Results are identical for every thread count.
  */
 #ifndef VORTEX_FMM_H
@@ -35,9 +38,12 @@ extern "C" {
 #define VFMM_ERR_NON_FINITE 2         /* a NaN or infinity in an input array (message: which, index) */
 #define VFMM_ERR_INVALID_CORE_SIZE 3  /* a mollified kernel's core size is not finite and > 0 */
 #define VFMM_ERR_INVALID_PARAMS 4     /* order > 20, theta outside [0, 1), leaf_size < 1, tol outside (0, 1), ... */
-#define VFMM_ERR_INVALID_IMAGES 5     /* Z < 1, a zero axis or normal, a non-finite point, ... */
+#define VFMM_ERR_INVALID_IMAGES 5     /* Z < 1, a zero axis or normal, a non-finite point, > 1e6 copies, ... */
 #define VFMM_ERR_UNKNOWN_KERNEL 6     /* a kernel code that is not VFMM_KERNEL_* */
-#define VFMM_ERR_LENGTH_MISMATCH 7    /* targets == NULL with m != n */
+#define VFMM_ERR_LENGTH_MISMATCH 7    /* targets == NULL with m != n; a count too large for memory */
+#define VFMM_ERR_OUT_OF_RANGE 8       /* a coordinate or strength beyond +-1e150 (or an image copy there) */
+#define VFMM_ERR_ALIASING 9           /* an output array overlaps an input or the other output */
+#define VFMM_ERR_INVALID_HANDLE 10    /* a handle that was freed already, or not made by this library */
 #define VFMM_ERR_INTERNAL 99          /* a bug in the library; the message says where */
 
 /* Kernel codes. */
@@ -84,7 +90,8 @@ vfmm_options vfmm_default_options(void);
  * singular kernel) and `options` (NULL: defaults). On success *out holds the handle. */
 int32_t vfmm_create(int32_t kernel, double core_size, const vfmm_options *options, vfmm_fmm **out);
 
-/* Frees an evaluator (NULL is ignored). */
+/* Frees an evaluator (NULL, and a handle freed already, are ignored; for the latter
+ * vfmm_last_error() says so). A call running on it in another thread finishes first. */
 void vfmm_free(vfmm_fmm *fmm);
 
 /* Velocity (and, if `gradient` is not NULL, velocity gradient) at m targets of n particles.
@@ -94,8 +101,9 @@ void vfmm_free(vfmm_fmm *fmm);
  *   dipole:    3n dipole moments, or NULL
  *   targets:   3m doubles, or NULL to evaluate at the particles (then m must equal n)
  *   images:    image copies of the sources, or NULL for none
- *   velocity:  room for 3m doubles (overwritten)
- *   gradient:  room for 9m doubles (overwritten), or NULL for velocity only (no gradient work) */
+ *   velocity:  room for 3m doubles (overwritten; may be NULL when m == 0)
+ *   gradient:  room for 9m doubles (overwritten), or NULL for velocity only (no gradient work)
+ * velocity and gradient must not overlap each other or an input array (VFMM_ERR_ALIASING). */
 int32_t vfmm_evaluate(vfmm_fmm *fmm, size_t n, const double *positions, const double *alpha,
                       const double *source, const double *dipole, size_t m, const double *targets,
                       const vfmm_images *images, double *velocity, double *gradient);
@@ -135,9 +143,9 @@ int32_t vfmm_images_mirror(const double *normal, const double *point, vfmm_image
 int32_t vfmm_images_lattice(size_t n_vectors, const double *vectors, const int32_t *counts, vfmm_images **out);
 /* Every product of a copy of a with a copy of b (e.g. rotation + mirror). */
 int32_t vfmm_images_combine(const vfmm_images *a, const vfmm_images *b, vfmm_images **out);
-/* Number of copies, the identity included (0 for NULL). */
+/* Number of copies, the identity included (0 for NULL or a freed set). */
 size_t vfmm_images_len(const vfmm_images *images);
-/* Frees an image set (NULL is ignored). */
+/* Frees an image set (NULL, and a set freed already, are ignored, as for vfmm_free). */
 void vfmm_images_free(vfmm_images *images);
 
 /* The message of the last failed call on this thread ("" after a success); valid until the next

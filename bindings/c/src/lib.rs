@@ -6,10 +6,11 @@
 //! Every entry point validates its input before any work, writes its outputs only on success,
 //! and never unwinds into C: a panic becomes [`VFMM_ERR_INTERNAL`].
 
-use std::borrow::Cow;
 use std::cell::RefCell;
+use std::collections::BTreeMap;
 use std::ffi::{CStr, CString, c_char};
 use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 
 use vortex_fmm::dynamic::{AnyFmm, KernelSpec, direct_evaluate};
 use vortex_fmm::{Accuracy, Field, FmmError, FmmParams, Images, Output, Par, Sources, Stats, Targets, Vec3};
@@ -28,8 +29,16 @@ pub const VFMM_ERR_INVALID_PARAMS: i32 = 4;
 pub const VFMM_ERR_INVALID_IMAGES: i32 = 5;
 /// A kernel code that is not one of `VFMM_KERNEL_*`.
 pub const VFMM_ERR_UNKNOWN_KERNEL: i32 = 6;
-/// Inconsistent array lengths (e.g. `targets == NULL` with `m != n`).
+/// Inconsistent array lengths (e.g. `targets == NULL` with `m != n`, or a length whose arrays
+/// would exceed the address space).
 pub const VFMM_ERR_LENGTH_MISMATCH: i32 = 7;
+/// A finite input beyond the supported magnitude (±1e150 for coordinates and strengths), or an
+/// image copy that lands there.
+pub const VFMM_ERR_OUT_OF_RANGE: i32 = 8;
+/// An output array overlaps an input array or the other output.
+pub const VFMM_ERR_ALIASING: i32 = 9;
+/// A handle that is not live: freed already, or not made by this library.
+pub const VFMM_ERR_INVALID_HANDLE: i32 = 10;
 /// A bug in the library (a caught panic); the message says where.
 pub const VFMM_ERR_INTERNAL: i32 = 99;
 
@@ -90,16 +99,81 @@ pub struct VfmmStats {
     pub singular_tol: f64,
 }
 
-/// An evaluator (`vfmm_fmm` in C): the engine, its workspace, an output buffer, the last stats.
+/// An evaluator (`vfmm_fmm` in C): the engine, its workspace, an output buffer and the last
+/// stats behind a lock (calls on one handle from several threads run one at a time), and its
+/// thread pool.
+///
+/// The pointer C holds is a key of [`FMMS`], never dereferenced: a freed or foreign pointer is
+/// refused ([`VFMM_ERR_INVALID_HANDLE`]) instead of being read, and a handle freed while another
+/// thread evaluates with it lives until that call returns.
 pub struct VfmmFmm {
-    fmm: AnyFmm,
-    field: Field,
-    stats: Option<Stats>,
+    state: Mutex<FmmState>,
     pool: Option<rayon::ThreadPool>,
 }
 
-/// A set of image copies of the sources (`vfmm_images` in C).
+/// The mutable part of an evaluator.
+struct FmmState {
+    fmm: AnyFmm,
+    field: Field,
+    stats: Option<Stats>,
+}
+
+impl VfmmFmm {
+    /// The state, locked (a panic in an earlier call leaves it usable: every call rebuilds it).
+    fn lock(&self) -> MutexGuard<'_, FmmState> {
+        self.state.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+}
+
+/// A set of image copies of the sources (`vfmm_images` in C); like [`VfmmFmm`], its pointer is a
+/// key of [`IMAGES`].
 pub struct VfmmImages(Images);
+
+/// The live handles of one type, by address: what `*_create` returned and `*_free` has not freed.
+struct Registry<T>(Mutex<BTreeMap<usize, Arc<T>>>);
+
+impl<T> Registry<T> {
+    const fn new() -> Self {
+        Registry(Mutex::new(BTreeMap::new()))
+    }
+
+    fn map(&self) -> MutexGuard<'_, BTreeMap<usize, Arc<T>>> {
+        self.0.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// Registers `value` and returns its handle.
+    fn insert(&self, value: T) -> *mut T {
+        let arc = Arc::new(value);
+        let ptr = Arc::as_ptr(&arc).cast_mut();
+        self.map().insert(ptr as usize, arc);
+        ptr
+    }
+
+    /// The live object behind `ptr` (an error for NULL or a pointer that is not a live handle).
+    fn get(&self, ptr: *const T, what: &str) -> Result<Arc<T>, Failure> {
+        if ptr.is_null() {
+            return Err(null(what));
+        }
+        self.map().get(&(ptr as usize)).cloned().ok_or_else(|| {
+            Failure(
+                VFMM_ERR_INVALID_HANDLE,
+                format!("{what} = {ptr:p} is not a live handle: it was freed already, or not made by vortex-fmm"),
+            )
+        })
+    }
+
+    /// Unregisters `ptr`; false if it was not live.
+    fn remove(&self, ptr: *const T) -> bool {
+        let arc = self.map().remove(&(ptr as usize));
+        // Dropped outside the lock: the last reference may be a large workspace.
+        arc.is_some()
+    }
+}
+
+/// The live evaluators.
+static FMMS: Registry<VfmmFmm> = Registry::new();
+/// The live image sets.
+static IMAGES: Registry<VfmmImages> = Registry::new();
 
 thread_local! {
     static LAST_ERROR: RefCell<CString> = RefCell::new(CString::default());
@@ -121,10 +195,12 @@ impl From<FmmError> for Failure {
             | FmmError::CoreSizeOutOfRange { .. }
             | FmmError::CoreSizesUnsupported { .. } => VFMM_ERR_INVALID_CORE_SIZE,
             FmmError::LengthMismatch { .. } => VFMM_ERR_LENGTH_MISMATCH,
-            FmmError::InvalidParams(_) | FmmError::InvalidCutoff { .. } | FmmError::InvalidWeightAmplitude { .. } => {
-                VFMM_ERR_INVALID_PARAMS
-            }
-            FmmError::InvalidImages(_) => VFMM_ERR_INVALID_IMAGES,
+            FmmError::OutOfRange { .. } | FmmError::ImageOutOfRange { .. } => VFMM_ERR_OUT_OF_RANGE,
+            FmmError::InvalidParams(_)
+            | FmmError::InvalidCutoff { .. }
+            | FmmError::InvalidWeightAmplitude { .. }
+            | FmmError::Unsupported(_) => VFMM_ERR_INVALID_PARAMS,
+            FmmError::InvalidImages(_) | FmmError::TooManyImages { .. } => VFMM_ERR_INVALID_IMAGES,
             FmmError::UnknownKernel { .. } => VFMM_ERR_UNKNOWN_KERNEL,
             _ => VFMM_ERR_INTERNAL,
         };
@@ -171,26 +247,47 @@ unsafe fn doubles<'a>(ptr: *const f64, len: usize, what: &str) -> Result<&'a [f6
     if ptr.is_null() {
         return Err(null(what));
     }
+    check_array(ptr, len, what)?;
+    // SAFETY: non-null and aligned, `len` doubles fit the address space (checked), and the caller
+    // guarantees `len` readable, unchanging doubles.
+    Ok(unsafe { std::slice::from_raw_parts(ptr, len) })
+}
+
+/// Refuses a pointer not aligned for `f64`, or a length whose bytes exceed `isize::MAX` (what a
+/// slice may span: e.g. a negative count cast to `size_t`).
+fn check_array(ptr: *const f64, len: usize, what: &str) -> Result<(), Failure> {
     if !ptr.is_aligned() {
         return Err(Failure(
             VFMM_ERR_NULL_POINTER,
             format!("{what} is not aligned for double; pass a double array"),
         ));
     }
-    // SAFETY: non-null and aligned, and the caller guarantees `len` readable, aligned, unchanging doubles.
-    Ok(unsafe { std::slice::from_raw_parts(ptr, len) })
+    if len > isize::MAX as usize / size_of::<f64>() {
+        return Err(Failure(
+            VFMM_ERR_LENGTH_MISMATCH,
+            format!("{what}: {len} doubles exceed the address space (a negative count cast to size_t?)"),
+        ));
+    }
+    Ok(())
 }
 
 /// Like [`doubles`] for an optional array: NULL is `None`.
 ///
 /// # Safety
 /// As [`doubles`] when `ptr` is non-null.
-unsafe fn optional_doubles<'a>(ptr: *const f64, len: usize) -> Option<&'a [f64]> {
+unsafe fn optional_doubles<'a>(ptr: *const f64, len: usize, what: &str) -> Result<Option<&'a [f64]>, Failure> {
     if ptr.is_null() {
-        return None;
+        return Ok(None);
     }
     // SAFETY: non-null here; the rest is the caller's guarantee.
-    Some(unsafe { doubles(ptr, len, "") }.unwrap_or(&[]))
+    Ok(Some(unsafe { doubles(ptr, len, what) }?))
+}
+
+/// `count` items of `per` doubles each: their number of doubles, or an error if it overflows.
+fn array_len(count: usize, per: usize, what: &str) -> Result<usize, Failure> {
+    count
+        .checked_mul(per)
+        .ok_or_else(|| Failure(VFMM_ERR_LENGTH_MISMATCH, format!("{what}: n = {count} is too large")))
 }
 
 /// `n` points (3n doubles) at `ptr`.
@@ -198,12 +295,21 @@ unsafe fn optional_doubles<'a>(ptr: *const f64, len: usize) -> Option<&'a [f64]>
 /// # Safety
 /// As [`doubles`] with `len = 3n`.
 unsafe fn points<'a>(ptr: *const f64, n: usize, what: &str) -> Result<&'a [Vec3], Failure> {
-    let len = n
-        .checked_mul(3)
-        .ok_or_else(|| Failure(VFMM_ERR_LENGTH_MISMATCH, format!("{what}: n = {n} is too large")))?;
+    let len = array_len(n, 3, what)?;
     // SAFETY: forwarded to the caller.
     let flat = unsafe { doubles(ptr, len, what) }?;
     Ok(bytemuck::cast_slice(flat))
+}
+
+/// The bytes `[start, end)` an array of `len` doubles at `ptr` spans (empty for `len == 0`).
+fn span(ptr: *const f64, len: usize) -> (usize, usize) {
+    let start = ptr as usize;
+    (start, start.saturating_add(len.saturating_mul(size_of::<f64>())))
+}
+
+/// Whether two byte spans share a byte.
+fn overlap(a: (usize, usize), b: (usize, usize)) -> bool {
+    a.0 < a.1 && b.0 < b.1 && a.0 < b.1 && b.0 < a.1
 }
 
 /// The raw arguments of `vfmm_evaluate` and `vfmm_direct`, as the caller passed them.
@@ -225,7 +331,8 @@ struct RawProblem {
 struct Problem<'a> {
     sources: Sources<'a>,
     targets: Targets<'a>,
-    images: Cow<'a, Images>,
+    /// The image set (kept alive for the call, even if another thread frees it meanwhile).
+    images: Arc<VfmmImages>,
     output: Output,
     m: usize,
     velocity: *mut f64,
@@ -233,16 +340,22 @@ struct Problem<'a> {
 }
 
 impl RawProblem {
-    /// Reads and checks the pointers (NULL where required, m = n without targets).
+    /// Reads and checks the pointers (NULL where required, m = n without targets, no output
+    /// overlapping an input or the other output, `images` NULL or live).
     ///
     /// # Safety
     /// The array contract of `vfmm_evaluate` in the header: `positions` 3n doubles, `alpha` and
-    /// `dipole` 3n or NULL, `source` and `core_sizes` n or NULL, `targets` 3m or NULL, `images`
-    /// NULL or live, all unchanged for `'a`.
+    /// `dipole` 3n or NULL, `source` and `core_sizes` n or NULL, `targets` 3m or NULL, all
+    /// unchanged for `'a`.
     unsafe fn read<'a>(self) -> Result<Problem<'a>, Failure> {
         let RawProblem { n, m, .. } = self;
         if self.velocity.is_null() && m > 0 {
             return Err(null("velocity"));
+        }
+        let (len_u, len_g) = (array_len(m, 3, "velocity")?, array_len(m, 9, "gradient")?);
+        check_array(self.velocity, len_u, "velocity")?;
+        if !self.gradient.is_null() {
+            check_array(self.gradient, len_g, "gradient")?;
         }
         // SAFETY: here and below, the caller guarantees the array sizes of the header's contract.
         let x = unsafe { points(self.positions, n, "positions") }?;
@@ -252,9 +365,9 @@ impl RawProblem {
             sources.vortex = Some(unsafe { points(self.alpha, n, "alpha") }?);
         }
         // SAFETY: n doubles at source, or NULL.
-        sources.source = unsafe { optional_doubles(self.source, n) };
+        sources.source = unsafe { optional_doubles(self.source, n, "source") }?;
         // SAFETY: n doubles at core_sizes, or NULL.
-        sources.core_size = unsafe { optional_doubles(self.core_sizes, n) };
+        sources.core_size = unsafe { optional_doubles(self.core_sizes, n, "core_sizes") }?;
         if !self.dipole.is_null() {
             // SAFETY: 3n doubles at a non-null dipole.
             sources.dipole = Some(unsafe { points(self.dipole, n, "dipole") }?);
@@ -271,11 +384,13 @@ impl RawProblem {
             // SAFETY: 3m doubles at a non-null targets.
             Targets::Points(unsafe { points(self.targets, m, "targets") }?)
         };
-        // SAFETY: NULL or a live image set.
-        let images = match unsafe { self.images.as_ref() } {
-            Some(i) => Cow::Borrowed(&i.0),
-            None => Cow::Owned(Images::none()),
+        let images = if self.images.is_null() {
+            Arc::new(VfmmImages(Images::none()))
+        } else {
+            IMAGES.get(self.images, "images")?
         };
+        // After the inputs' own checks, which bound their lengths.
+        self.check_aliasing(len_u, len_g)?;
         let output = if self.gradient.is_null() {
             Output::Velocity
         } else {
@@ -290,6 +405,46 @@ impl RawProblem {
             velocity: self.velocity,
             gradient: self.gradient,
         })
+    }
+}
+
+impl RawProblem {
+    /// Refuses an output that shares memory with an input or with the other output: the engine
+    /// reads the inputs as immutable slices, and the outputs are written as a whole.
+    fn check_aliasing(&self, len_u: usize, len_g: usize) -> Result<(), Failure> {
+        let (n, m) = (self.n, self.m);
+        let n3 = n.saturating_mul(3);
+        let inputs = [
+            ("positions", self.positions, n3),
+            ("alpha", self.alpha, n3),
+            ("source", self.source, n),
+            ("dipole", self.dipole, n3),
+            ("core_sizes", self.core_sizes, n),
+            ("targets", self.targets, m.saturating_mul(3)),
+        ];
+        let mut outputs = vec![("velocity", span(self.velocity, len_u))];
+        if !self.gradient.is_null() {
+            outputs.push(("gradient", span(self.gradient, len_g)));
+        }
+        for (out, o) in &outputs {
+            for (name, ptr, len) in inputs {
+                if !ptr.is_null() && overlap(*o, span(ptr, len)) {
+                    return Err(Failure(
+                        VFMM_ERR_ALIASING,
+                        format!("{out} overlaps {name}: pass output arrays that share no memory with the inputs"),
+                    ));
+                }
+            }
+        }
+        if let [(_, u), (_, g)] = outputs[..]
+            && overlap(u, g)
+        {
+            return Err(Failure(
+                VFMM_ERR_ALIASING,
+                "velocity and gradient overlap: pass two separate arrays (3m and 9m doubles)".to_string(),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -432,27 +587,34 @@ pub unsafe extern "C" fn vfmm_create(
         };
         let spec = kernel_spec(kernel, core_size)?;
         let fmm = AnyFmm::new(spec, accuracy(&o)?)?;
-        let handle = Box::new(VfmmFmm {
-            fmm,
-            field: Field::default(),
-            stats: None,
+        let handle = FMMS.insert(VfmmFmm {
+            state: Mutex::new(FmmState {
+                fmm,
+                field: Field::default(),
+                stats: None,
+            }),
             pool: thread_pool(o.threads)?,
         });
         // SAFETY: `out` is non-null and writable by the caller's guarantee.
-        unsafe { *out = Box::into_raw(handle) };
+        unsafe { *out = handle };
         Ok(())
     })
 }
 
-/// Frees an evaluator (NULL is ignored).
-///
-/// # Safety
-/// `fmm` is NULL or a handle from [`vfmm_create`] not freed before.
+/// Frees an evaluator (NULL is ignored). A pointer that is not a live handle (freed already) is
+/// ignored too, and `vfmm_last_error` then says so; a call running on the handle in another
+/// thread finishes first.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn vfmm_free(fmm: *mut VfmmFmm) {
-    if !fmm.is_null() {
-        // SAFETY: a live handle from vfmm_create (Box::into_raw), freed once.
-        drop(unsafe { Box::from_raw(fmm) });
+pub extern "C" fn vfmm_free(fmm: *mut VfmmFmm) {
+    free_handle(&FMMS, fmm, "vfmm_free");
+}
+
+/// Unregisters a handle (the object goes with its last user), noting a stale one in the error.
+fn free_handle<T>(registry: &Registry<T>, ptr: *mut T, what: &str) {
+    if ptr.is_null() || registry.remove(ptr) {
+        set_error("");
+    } else {
+        set_error(&format!("{what}: {ptr:p} is not a live handle (freed twice?); ignored"));
     }
 }
 
@@ -520,8 +682,7 @@ pub unsafe extern "C" fn vfmm_evaluate_cores(
     gradient: *mut f64,
 ) -> i32 {
     guard(|| {
-        // SAFETY: NULL or a live handle (the caller's guarantee); no other reference exists.
-        let h = unsafe { fmm.as_mut() }.ok_or_else(|| null("fmm"))?;
+        let h = FMMS.get(fmm, "fmm")?;
         let raw = RawProblem {
             n,
             positions,
@@ -537,13 +698,14 @@ pub unsafe extern "C" fn vfmm_evaluate_cores(
         };
         // SAFETY: the array contract of this function.
         let p = unsafe { raw.read() }?;
-        let VfmmFmm { fmm, field, pool, .. } = h;
-        let stats = install(pool, || {
-            fmm.evaluate_with_images_into(&p.sources, p.targets, &p.images, p.output, field)
+        let mut state = h.lock();
+        let FmmState { fmm, field, stats } = &mut *state;
+        let s = install(&h.pool, || {
+            fmm.evaluate_with_images_into(&p.sources, p.targets, &p.images.0, p.output, field)
         })?;
-        h.stats = Some(stats);
+        *stats = Some(s);
         // SAFETY: the output contract of this function.
-        unsafe { p.write(&h.field) };
+        unsafe { p.write(field) };
         Ok(())
     })
 }
@@ -633,7 +795,7 @@ pub unsafe extern "C" fn vfmm_direct_cores(
         // SAFETY: the array contract of this function.
         let p = unsafe { raw.read() }?;
         let field = install(&pool, || {
-            direct_evaluate(&spec, &p.sources, p.targets, &p.images, p.output, Par::Rayon)
+            direct_evaluate(&spec, &p.sources, p.targets, &p.images.0, p.output, Par::Rayon)
         })?;
         // SAFETY: the output contract of this function.
         unsafe { p.write(&field) };
@@ -648,12 +810,11 @@ pub unsafe extern "C" fn vfmm_direct_cores(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn vfmm_last_stats(fmm: *const VfmmFmm, out: *mut VfmmStats) -> i32 {
     guard(|| {
-        // SAFETY: NULL or a live handle.
-        let h = unsafe { fmm.as_ref() }.ok_or_else(|| null("fmm"))?;
+        let h = FMMS.get(fmm, "fmm")?;
         if out.is_null() {
             return Err(null("out"));
         }
-        let s = h.stats.ok_or_else(|| {
+        let s = h.lock().stats.ok_or_else(|| {
             Failure(
                 VFMM_ERR_INVALID_PARAMS,
                 "no evaluation yet: call vfmm_evaluate first".to_string(),
@@ -678,13 +839,14 @@ pub unsafe extern "C" fn vfmm_last_stats(fmm: *const VfmmFmm, out: *mut VfmmStat
     })
 }
 
-/// Stores an image set in `*out`.
+/// Registers an image set and stores its handle in `*out`.
 ///
 /// # Safety
 /// `out` is non-null and writable.
 unsafe fn put_images(images: Images, out: *mut *mut VfmmImages) {
+    let handle = IMAGES.insert(VfmmImages(images));
     // SAFETY: checked non-null by every caller; writable by the caller's guarantee.
-    unsafe { *out = Box::into_raw(Box::new(VfmmImages(images))) };
+    unsafe { *out = handle };
 }
 
 /// Reads 3 doubles at `ptr` as a vector.
@@ -807,39 +969,26 @@ pub unsafe extern "C" fn vfmm_images_combine(
         if out.is_null() {
             return Err(null("out"));
         }
-        // SAFETY: NULL or live image sets.
-        let (a, b) = unsafe {
-            (
-                a.as_ref().ok_or_else(|| null("a"))?,
-                b.as_ref().ok_or_else(|| null("b"))?,
-            )
-        };
+        let (a, b) = (IMAGES.get(a, "a")?, IMAGES.get(b, "b")?);
+        let images = a.0.try_combine(&b.0)?;
         // SAFETY: out is non-null.
-        unsafe { put_images(a.0.combine(&b.0), out) };
+        unsafe { put_images(images, out) };
         Ok(())
     })
 }
 
-/// The number of copies in an image set, the identity included (0 for NULL).
-///
-/// # Safety
-/// `images` is NULL or a live image set.
+/// The number of copies in an image set, the identity included (0 for NULL or a pointer that is
+/// not a live image set).
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn vfmm_images_len(images: *const VfmmImages) -> usize {
-    // SAFETY: NULL or a live image set.
-    unsafe { images.as_ref() }.map_or(0, |i| i.0.len())
+pub extern "C" fn vfmm_images_len(images: *const VfmmImages) -> usize {
+    IMAGES.get(images, "images").map_or(0, |i| i.0.len())
 }
 
-/// Frees an image set (NULL is ignored).
-///
-/// # Safety
-/// `images` is NULL or a live image set not freed before.
+/// Frees an image set (NULL, and a pointer that is not a live set, are ignored; see
+/// [`vfmm_free`]).
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn vfmm_images_free(images: *mut VfmmImages) {
-    if !images.is_null() {
-        // SAFETY: a live set from Box::into_raw, freed once.
-        drop(unsafe { Box::from_raw(images) });
-    }
+pub extern "C" fn vfmm_images_free(images: *mut VfmmImages) {
+    free_handle(&IMAGES, images, "vfmm_images_free");
 }
 
 /// The message of the last failed call on this thread ("" after a success); valid until the
@@ -861,6 +1010,9 @@ pub extern "C" fn vfmm_status_name(status: i32) -> *const c_char {
         VFMM_ERR_INVALID_IMAGES => c"VFMM_ERR_INVALID_IMAGES",
         VFMM_ERR_UNKNOWN_KERNEL => c"VFMM_ERR_UNKNOWN_KERNEL",
         VFMM_ERR_LENGTH_MISMATCH => c"VFMM_ERR_LENGTH_MISMATCH",
+        VFMM_ERR_OUT_OF_RANGE => c"VFMM_ERR_OUT_OF_RANGE",
+        VFMM_ERR_ALIASING => c"VFMM_ERR_ALIASING",
+        VFMM_ERR_INVALID_HANDLE => c"VFMM_ERR_INVALID_HANDLE",
         VFMM_ERR_INTERNAL => c"VFMM_ERR_INTERNAL",
         _ => c"unknown status",
     };

@@ -4,6 +4,8 @@
  * message. Exit status 0 when every check passes. Built and run by bindings/c/run_tests.sh.
  */
 #include <math.h>
+#include <pthread.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -360,11 +362,166 @@ static void test_errors(void) {
     vfmm_images_free(NULL);
 }
 
+/* Finite inputs beyond +-1e150 and image sets beyond 1e6 copies are bad input, not library bugs:
+ * their own codes, not VFMM_ERR_INTERNAL (combine used to panic). */
+static void test_out_of_range_and_too_many_images(void) {
+    double x[6] = {0, 0, 0, 1, 0, 0}, a[6] = {0, 0, 1, 0, 0, 1}, u[6] = {42, 42, 42, 42, 42, 42};
+    vfmm_fmm *fmm = NULL;
+    CHECK(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, NULL, &fmm) == VFMM_OK, "create");
+    double far[6] = {0, 0, 0, 1e200, 0, 0};
+    expect(vfmm_evaluate(fmm, 2, far, a, NULL, NULL, 2, NULL, NULL, u, NULL), VFMM_ERR_OUT_OF_RANGE,
+           "source position at index 1 has a component 1e200, beyond", "coordinate 1e200");
+    double huge[6] = {0, 0, 1e200, 0, 0, 1};
+    expect(vfmm_direct(VFMM_KERNEL_GAUSSIAN, 0.1, 1, 2, x, huge, NULL, NULL, 2, NULL, NULL, u, NULL),
+           VFMM_ERR_OUT_OF_RANGE, "vortex strength at index 0", "strength 1e200");
+    CHECK(u[0] == 42 && u[5] == 42, "output written on error");
+    const double zero[3] = {0, 0, 0}, z1[3] = {0, 0, 1}, far_origin[3] = {1e300, 0, 0};
+    vfmm_images *r1 = NULL, *r2 = NULL, *im = NULL;
+    expect(vfmm_images_rotational(2000000000, z1, zero, &im), VFMM_ERR_INVALID_IMAGES, "exceed the maximum",
+           "Z = 2e9");
+    const int32_t big_count[1] = {100000000};
+    expect(vfmm_images_lattice(1, z1, big_count, &im), VFMM_ERR_INVALID_IMAGES, "exceed the maximum",
+           "lattice of 2e8 copies");
+    CHECK(vfmm_images_rotational(1000, z1, zero, &r1) == VFMM_OK, "rotational 1000");
+    CHECK(vfmm_images_rotational(1001, z1, zero, &r2) == VFMM_OK, "rotational 1001");
+    expect(vfmm_images_combine(r1, r2, &im), VFMM_ERR_INVALID_IMAGES, "exceed the maximum", "combine 1001000");
+    CHECK(im == NULL, "image handle written on error");
+    CHECK(vfmm_images_rotational(3, z1, far_origin, &im) == VFMM_OK, "rotation about a far origin");
+    expect(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 2, NULL, im, u, NULL), VFMM_ERR_OUT_OF_RANGE, "image copy",
+           "image copy beyond 1e150");
+    CHECK(strcmp(vfmm_status_name(VFMM_ERR_OUT_OF_RANGE), "VFMM_ERR_OUT_OF_RANGE") == 0, "status name");
+    vfmm_images_free(im);
+    vfmm_images_free(r1);
+    vfmm_images_free(r2);
+    vfmm_free(fmm);
+}
+
+/* Misaligned optional arrays are named (they were read as empty: "length 0"), and counts whose
+ * arrays exceed the address space (a negative count cast to size_t) are refused before reading. */
+static void test_misaligned_and_huge_counts(void) {
+    double x[6] = {0, 0, 0, 1, 0, 0}, a[6] = {0, 0, 1, 0, 0, 1}, u[6] = {42, 42, 42, 42, 42, 42};
+    double buf[4] = {1, 1, 1, 1};
+    const double *mis = (const double *)((const char *)buf + 1);
+    vfmm_fmm *fmm = NULL;
+    CHECK(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, NULL, &fmm) == VFMM_OK, "create");
+    expect(vfmm_evaluate(fmm, 2, x, a, mis, NULL, 2, NULL, NULL, u, NULL), VFMM_ERR_NULL_POINTER,
+           "source is not aligned", "misaligned source");
+    expect(vfmm_evaluate_cores(fmm, 2, x, a, NULL, NULL, mis, 2, NULL, NULL, u, NULL), VFMM_ERR_NULL_POINTER,
+           "core_sizes is not aligned", "misaligned core sizes");
+    expect(vfmm_evaluate(fmm, SIZE_MAX / 3, x, a, NULL, NULL, 2, x, NULL, u, NULL), VFMM_ERR_LENGTH_MISMATCH,
+           "exceed the address space", "n = SIZE_MAX / 3");
+    expect(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, SIZE_MAX / 4, x, NULL, u, NULL), VFMM_ERR_LENGTH_MISMATCH,
+           "too large", "m = SIZE_MAX / 4");
+    CHECK(u[0] == 42 && u[5] == 42, "output written on error");
+    vfmm_free(fmm);
+}
+
+/* An output sharing memory with an input or with the other output is refused, untouched. */
+static void test_aliasing_outputs(void) {
+    double x[6] = {0, 0, 0, 0.1, 0, 0}, a[6] = {0, 0, 1, 0, 0, 1}, t[6] = {0.5, 0, 0, 0, 0.5, 0};
+    double ug[27], copy[6];
+    memcpy(copy, x, sizeof x);
+    vfmm_fmm *fmm = NULL;
+    CHECK(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, NULL, &fmm) == VFMM_OK, "create");
+    expect(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 2, NULL, NULL, x, NULL), VFMM_ERR_ALIASING,
+           "velocity overlaps positions", "velocity = positions");
+    CHECK(memcmp(x, copy, sizeof x) == 0, "positions overwritten");
+    expect(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 2, t, NULL, t + 3, NULL), VFMM_ERR_ALIASING,
+           "velocity overlaps targets", "velocity inside targets");
+    expect(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 2, NULL, NULL, ug, ug + 3), VFMM_ERR_ALIASING,
+           "velocity and gradient overlap", "gradient overlapping velocity");
+    expect(vfmm_direct(VFMM_KERNEL_GAUSSIAN, 0.1, 1, 2, x, a, NULL, NULL, 2, NULL, NULL, ug, a), VFMM_ERR_ALIASING,
+           "gradient overlaps alpha", "gradient = alpha (direct)");
+    CHECK(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 2, NULL, NULL, ug, ug + 6) == VFMM_OK, "adjacent outputs: %s",
+          vfmm_last_error());
+    CHECK(strcmp(vfmm_status_name(VFMM_ERR_ALIASING), "VFMM_ERR_ALIASING") == 0, "status name");
+    vfmm_free(fmm);
+}
+
+/* One handle shared by threads: calls run one at a time and give the serial bits (they raced
+ * on the workspace, panicking or corrupting the heap). */
+enum { SHARED_N = 3000, SHARED_CALLS = 4 };
+static vfmm_fmm *shared_fmm;
+static double shared_x[3 * SHARED_N], shared_a[3 * SHARED_N];
+
+static void *shared_worker(void *out) {
+    intptr_t bad = 0;
+    for (int k = 0; k < SHARED_CALLS; k++) {
+        bad |= vfmm_evaluate(shared_fmm, SHARED_N, shared_x, shared_a, NULL, NULL, SHARED_N, NULL, NULL,
+                             (double *)out, NULL);
+        vfmm_stats s;
+        bad |= vfmm_last_stats(shared_fmm, &s);
+    }
+    return (void *)bad;
+}
+
+static void test_handle_shared_by_threads(void) {
+    unsigned long long seed = 11;
+    for (size_t i = 0; i < 3 * SHARED_N; i++) {
+        shared_x[i] = rnd(&seed);
+        shared_a[i] = rnd(&seed) - 0.5;
+    }
+    vfmm_options o = vfmm_default_options();
+    o.threads = 2;
+    CHECK(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.02, &o, &shared_fmm) == VFMM_OK, "create");
+    static double ref[3 * SHARED_N], u[4][3 * SHARED_N];
+    CHECK(vfmm_evaluate(shared_fmm, SHARED_N, shared_x, shared_a, NULL, NULL, SHARED_N, NULL, NULL, ref, NULL) ==
+              VFMM_OK,
+          "serial");
+    pthread_t th[4];
+    for (int i = 0; i < 4; i++) pthread_create(&th[i], NULL, shared_worker, u[i]);
+    for (int i = 0; i < 4; i++) {
+        void *bad;
+        pthread_join(th[i], &bad);
+        CHECK(bad == NULL, "thread %d: a call failed", i);
+        CHECK(memcmp(u[i], ref, sizeof ref) == 0, "thread %d: result differs from the serial one", i);
+    }
+    vfmm_free(shared_fmm);
+}
+
+/* A freed (or foreign) handle is refused, and freeing twice is ignored, with a message. */
+static void test_stale_handles(void) {
+    double x[6] = {0, 0, 0, 1, 0, 0}, a[6] = {0, 0, 1, 0, 0, 1}, u[6] = {42, 42, 42, 42, 42, 42};
+    const double z1[3] = {0, 0, 1}, zero[3] = {0, 0, 0};
+    vfmm_fmm *fmm = NULL;
+    vfmm_images *im = NULL, *im2 = NULL;
+    CHECK(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, NULL, &fmm) == VFMM_OK, "create");
+    CHECK(vfmm_images_rotational(2, z1, zero, &im) == VFMM_OK, "images");
+    CHECK(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 2, NULL, im, u, NULL) == VFMM_OK, "live");
+    vfmm_images_free(im);
+    CHECK(vfmm_images_len(im) == 0, "length of a freed image set");
+    expect(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 2, NULL, im, u, NULL), VFMM_ERR_INVALID_HANDLE,
+           "images = ", "freed images");
+    expect(vfmm_images_combine(im, im, &im2), VFMM_ERR_INVALID_HANDLE, "not a live handle", "combine freed");
+    vfmm_images_free(im);
+    CHECK(strstr(vfmm_last_error(), "not a live handle") != NULL, "double free of images: \"%s\"",
+          vfmm_last_error());
+    vfmm_free(fmm);
+    CHECK(strcmp(vfmm_last_error(), "") == 0, "message after a free: \"%s\"", vfmm_last_error());
+    u[0] = 42;
+    expect(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, 2, NULL, NULL, u, NULL), VFMM_ERR_INVALID_HANDLE,
+           "not a live handle", "freed handle");
+    CHECK(u[0] == 42, "output written on error");
+    vfmm_stats s;
+    expect(vfmm_last_stats(fmm, &s), VFMM_ERR_INVALID_HANDLE, "fmm = ", "stats of a freed handle");
+    vfmm_free(fmm);
+    CHECK(strstr(vfmm_last_error(), "vfmm_free") != NULL, "double free: \"%s\"", vfmm_last_error());
+    double not_a_handle[8] = {0};
+    expect(vfmm_evaluate((vfmm_fmm *)not_a_handle, 2, x, a, NULL, NULL, 2, NULL, NULL, u, NULL),
+           VFMM_ERR_INVALID_HANDLE, "not made by vortex-fmm", "foreign pointer");
+    CHECK(strcmp(vfmm_status_name(VFMM_ERR_INVALID_HANDLE), "VFMM_ERR_INVALID_HANDLE") == 0, "status name");
+}
+
 int main(void) {
     test_fmm_against_c_loop();
     test_core_sizes();
     test_images();
     test_errors();
+    test_out_of_range_and_too_many_images();
+    test_misaligned_and_huge_counts();
+    test_aliasing_outputs();
+    test_handle_shared_by_threads();
+    test_stale_handles();
     if (failures) {
         fprintf(stderr, "%d check(s) failed\n", failures);
         return 1;
