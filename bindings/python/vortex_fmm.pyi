@@ -1,8 +1,13 @@
 """Type hints of vortex_fmm, the Python binding of the vortex-fmm engine.
 
 Shapes: N source particles, M targets. Points and vectors are (N, 3) / (M, 3) float64 arrays
-(C-contiguous float64 is read in place; any other array-like is converted once). Gradients are
-(M, 3, 3) with g[n, i, j] = ∂u_i/∂x_j.
+(C-contiguous float64 is read in place; any other array-like of real numbers, e.g. float32, int,
+Fortran-ordered or strided, is converted once; complex, boolean, string and masked arrays are
+refused with ShapeError). N = 0 and M = 0 are valid. Gradients are (M, 3, 3) with
+g[n, i, j] = ∂u_i/∂x_j. Results are in the caller's order of targets.
+
+Integer parameters (order, leaf_size, threads, Z, lattice counts) that are negative raise the
+matching FmmError subclass, not OverflowError.
 """
 
 from typing import Optional, Sequence, Tuple, Union
@@ -25,6 +30,10 @@ class FmmError(ValueError):
 class NonFiniteError(FmmError):
     """A NaN or infinite value in an input array (the message names the array and the index)."""
 
+class OutOfRangeError(FmmError):
+    """A finite coordinate or strength beyond ±1e150, or an image copy of a source landing there
+    (the message names the array and the index; rescale the units)."""
+
 class InvalidCoreSizeError(FmmError):
     """A mollified kernel's core size is missing, not finite or not > 0."""
 
@@ -32,13 +41,15 @@ class LengthMismatchError(FmmError):
     """Strength arrays whose length differs from the number of positions."""
 
 class ShapeError(FmmError):
-    """An array of the wrong shape (points and vectors are (N, 3), scalar strengths (N,))."""
+    """An array of the wrong shape (points and vectors are (N, 3), scalar strengths (N,)), or not
+    of real numbers (complex, boolean, strings, a masked array); the message gives what was got."""
 
 class InvalidParamsError(FmmError):
     """Invalid FMM parameters (order, theta, leaf size, tolerance, threads)."""
 
 class InvalidImagesError(FmmError):
-    """An image set that cannot be built."""
+    """An image set that cannot be built (Z < 1, a zero axis or normal, a non-finite point, more
+    than 1e6 copies, also from combine)."""
 
 class UnknownKernelError(FmmError):
     """A kernel name that is not built in."""
@@ -66,7 +77,8 @@ class Images:
         """Translations Σ k_i v_i with k_i in −counts[i]..=counts[i] (1 to 3 vectors)."""
 
     def combine(self, other: "Images") -> "Images":
-        """Every product of a copy of self with a copy of other (e.g. rotation + mirror)."""
+        """Every product of a copy of self with a copy of other (e.g. rotation + mirror);
+        InvalidImagesError beyond 1e6 copies."""
 
     def transforms(self) -> list[Tuple[list[list[float]], list[float]]]:
         """The copies as (R, t) with x ↦ R x + t, identity first."""
@@ -82,7 +94,8 @@ class Fmm:
     that the relative L2 errors of u and ∇u are ≤ tol on a sampled direct check (see `stats`).
     `sigma` is the Gaussian's standard deviation or the algebraic kernels' core radius δ; the
     singular kernel takes none. `threads=None` uses every core; results are identical for any
-    thread count.
+    thread count. An Fmm may be shared by Python threads: their calls on it run one at a time
+    (waiting without the GIL), and `stats` waits for a running evaluation.
     """
 
     def __init__(

@@ -3,17 +3,24 @@
 //! Velocity u and velocity gradient ∇u (`g[n, i, j] = ∂u_i/∂x_j`) of vortex particles (strengths
 //! α), point sources and dipoles, by the FMM or by the direct sum, with images and tolerance mode;
 //! the maths is that of the Rust crate (see its documentation). Arrays of shape (N, 3) that are
-//! C-contiguous float64 are read in place; anything else array-like is converted once. The GIL is
-//! released while the engine runs. Errors are Python exceptions derived from `FmmError`
-//! (a `ValueError`), with the engine's own message.
+//! C-contiguous float64 are read in place; anything else array-like of real numbers is converted
+//! once (complex, boolean, string and masked arrays are refused rather than cast). The GIL is
+//! released while the engine runs, and an `Fmm` shared by threads runs their calls one at a time.
+//! Errors are Python exceptions derived from `FmmError` (a `ValueError`), with the engine's own
+//! message.
 #![deny(unsafe_code)]
 
 use numpy::ndarray::{Array2, Array3};
-use numpy::{AllowTypeChange, IntoPyArray, PyArray2, PyArray3, PyArrayLike1, PyArrayLike2, PyUntypedArrayMethods};
+use std::sync::{Mutex, PoisonError};
+
+use numpy::{
+    AllowTypeChange, IntoPyArray, PyArray2, PyArray3, PyArrayDescrMethods, PyArrayLike1, PyArrayLike2, PyUntypedArray,
+    PyUntypedArrayMethods,
+};
 use pyo3::create_exception;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyList, PyTuple};
 use vortex_fmm::dynamic::{AnyFmm, KernelSpec, direct_evaluate};
 use vortex_fmm::{Accuracy, Field, FmmParams, Mat3, Output, Par, Sources, Stats, Targets, Vec3};
 
@@ -28,6 +35,12 @@ create_exception!(
     NonFiniteError,
     FmmError,
     "A NaN or infinite value in an input array."
+);
+create_exception!(
+    vortex_fmm,
+    OutOfRangeError,
+    FmmError,
+    "A finite coordinate or strength beyond ±1e150 (or an image copy of a source landing there)."
 );
 create_exception!(
     vortex_fmm,
@@ -72,12 +85,13 @@ fn to_py(e: vortex_fmm::FmmError) -> PyErr {
     let msg = e.to_string();
     match e {
         E::NonFinite { .. } => NonFiniteError::new_err(msg),
+        E::OutOfRange { .. } | E::ImageOutOfRange { .. } => OutOfRangeError::new_err(msg),
         E::InvalidCoreSize { .. } | E::CoreSizeOutOfRange { .. } | E::CoreSizesUnsupported { .. } => {
             InvalidCoreSizeError::new_err(msg)
         }
         E::LengthMismatch { .. } => LengthMismatchError::new_err(msg),
         E::InvalidParams(_) | E::InvalidCutoff { .. } => InvalidParamsError::new_err(msg),
-        E::InvalidImages(_) => InvalidImagesError::new_err(msg),
+        E::InvalidImages(_) | E::TooManyImages { .. } => InvalidImagesError::new_err(msg),
         E::UnknownKernel { .. } => UnknownKernelError::new_err(msg),
         _ => FmmError::new_err(msg),
     }
@@ -89,11 +103,86 @@ struct Vectors<'py> {
     copy: Option<Vec<f64>>,
 }
 
+/// Refuses what numpy would cast to float64 with a loss of meaning: complex (the imaginary part
+/// dropped with a mere warning), boolean, string, date or structured arrays, and masked arrays
+/// (whose mask would be ignored).
+fn check_real(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<()> {
+    let py = obj.py();
+    let Ok(array) = obj.cast::<PyUntypedArray>() else {
+        return Ok(());
+    };
+    let dtype = array.dtype();
+    let kind = dtype.kind() as char;
+    if !matches!(kind, 'i' | 'u' | 'f' | 'O') {
+        let what = match kind {
+            'c' => "complex: pass the real part (a.real) if that is what you mean",
+            'b' => "boolean: pass coordinates or strengths as real numbers",
+            _ => "not a real number type: pass float64 values",
+        };
+        return Err(ShapeError::new_err(format!(
+            "{name} must be an array of real numbers, but its dtype {} is {what}",
+            dtype.str()?
+        )));
+    }
+    let masked = py.import("numpy.ma")?.getattr("MaskedArray")?;
+    if obj.is_instance(&masked)? {
+        return Err(ShapeError::new_err(format!(
+            "{name} is a masked array, whose mask would be ignored: pass a.filled(...) or drop the \
+             masked rows (a.compressed() for 1-D)"
+        )));
+    }
+    Ok(())
+}
+
+/// `describe` of a nested sequence numpy cannot make an array of.
+const RAGGED: &str = "got a sequence that is not a rectangular array of numbers (rows of different lengths?)";
+
+/// What `obj` is, for a message about a wrong shape: "got a 1-D array of shape (3,)", or why
+/// it is not an array.
+fn describe(obj: &Bound<'_, PyAny>) -> String {
+    let py = obj.py();
+    let array = match obj.cast::<PyUntypedArray>() {
+        Ok(a) => Some(a.clone()),
+        Err(_) => py
+            .import("numpy")
+            .and_then(|np| np.call_method1("asarray", (obj,)))
+            .ok()
+            .and_then(|a| a.cast_into::<PyUntypedArray>().ok()),
+    };
+    match array {
+        Some(a) if a.dtype().kind() == b'O' && a.ndim() == 1 => RAGGED.to_string(),
+        Some(a) => {
+            let dims: Vec<String> = a.shape().iter().map(usize::to_string).collect();
+            let shape = match dims.len() {
+                1 => format!("({},)", dims[0]),
+                _ => format!("({})", dims.join(", ")),
+            };
+            format!("got a {}-D array of shape {shape}", a.ndim())
+        }
+        None if obj.cast::<PyList>().is_ok() || obj.cast::<PyTuple>().is_ok() => RAGGED.to_string(),
+        None => format!(
+            "got {}, which is not an array of numbers",
+            obj.get_type()
+                .name()
+                .map_or_else(|_| "an object".into(), |n| n.to_string())
+        ),
+    }
+}
+
 impl<'py> Vectors<'py> {
     fn extract(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<Self> {
-        let array: PyArrayLike2<'py, f64, AllowTypeChange> = obj
-            .extract()
-            .map_err(|_| ShapeError::new_err(format!("{name} must be a 2-D array of shape (N, 3) of real numbers")))?;
+        check_real(name, obj)?;
+        let array: PyArrayLike2<'py, f64, AllowTypeChange> = obj.extract().map_err(|_| {
+            let got = describe(obj);
+            let hint = if got.ends_with("shape (3,)") {
+                "; for one point pass [[x, y, z]] or a.reshape(1, 3)"
+            } else {
+                ""
+            };
+            ShapeError::new_err(format!(
+                "{name} must be a 2-D array of shape (N, 3) of real numbers; {got}{hint}"
+            ))
+        })?;
         let shape = array.shape();
         if shape[1] != 3 {
             return Err(ShapeError::new_err(format!(
@@ -130,10 +219,14 @@ impl<'py> Scalars<'py> {
         let Some(obj) = obj.filter(|o| !o.is_none()) else {
             return Ok(None);
         };
-        let array: PyArrayLike1<'py, f64, AllowTypeChange> = obj
-            .extract()
-            .map_err(|_| ShapeError::new_err(format!("{name} must be a 1-D array of shape (N,) of real numbers")))?;
-        // `as_slice` also accepts Fortran order, which is not (x, y, z) rows: test C order.
+        check_real(name, obj)?;
+        let array: PyArrayLike1<'py, f64, AllowTypeChange> = obj.extract().map_err(|_| {
+            ShapeError::new_err(format!(
+                "{name} must be a 1-D array of shape (N,) of real numbers; {}",
+                describe(obj)
+            ))
+        })?;
+        // A contiguous 1-D array is read in place; a strided one is copied.
         let copy = (!array.is_c_contiguous()).then(|| array.as_array().iter().copied().collect());
         Ok(Some(Self { array, copy }))
     }
@@ -202,40 +295,53 @@ impl<'py> Inputs<'py> {
     }
 }
 
-/// Copies a field into numpy arrays: velocity (M, 3) and, if computed, gradient (M, 3, 3) with
-/// `g[n, i, j] = ∂u_i/∂x_j`.
-fn field_to_numpy<'py>(
-    py: Python<'py>,
-    field: &Field,
-) -> (Bound<'py, PyArray2<f64>>, Option<Bound<'py, PyArray3<f64>>>) {
-    let m = field.velocity.len();
-    let flat: &[f64] = bytemuck::cast_slice(&field.velocity);
-    let u = Array2::from_shape_vec((m, 3), flat.to_vec())
-        .expect("3 components per target")
-        .into_pyarray(py);
-    let g = (!field.gradient.is_empty()).then(|| {
-        // nalgebra stores Mat3 column-major; numpy's (i, j) is row-major.
-        let rows: Vec<f64> = field
-            .gradient
-            .iter()
-            .flat_map(|g: &Mat3| g.transpose().data.0.into_iter().flatten())
-            .collect();
-        Array3::from_shape_vec((m, 3, 3), rows)
-            .expect("9 components per target")
-            .into_pyarray(py)
-    });
-    (u, g)
+/// A field as numpy's layouts, built without the GIL: velocity (M, 3) and, if computed,
+/// gradient (M, 3, 3) with `g[n, i, j] = ∂u_i/∂x_j`.
+struct FieldArrays {
+    velocity: Array2<f64>,
+    gradient: Option<Array3<f64>>,
+}
+
+impl FieldArrays {
+    /// `gradient`: whether it was asked for (an empty (0, 3, 3) array for M = 0, not None).
+    fn new(field: &Field, gradient: bool) -> Self {
+        let m = field.velocity.len();
+        let flat: &[f64] = bytemuck::cast_slice(&field.velocity);
+        let velocity = Array2::from_shape_vec((m, 3), flat.to_vec()).expect("3 components per target");
+        let gradient = gradient.then(|| {
+            // nalgebra stores Mat3 column-major; numpy's (i, j) is row-major.
+            let rows: Vec<f64> = field
+                .gradient
+                .iter()
+                .flat_map(|g: &Mat3| g.transpose().data.0.into_iter().flatten())
+                .collect();
+            Array3::from_shape_vec((m, 3, 3), rows).expect("9 components per target")
+        });
+        Self { velocity, gradient }
+    }
+
+    fn into_numpy(self, py: Python<'_>) -> (Bound<'_, PyArray2<f64>>, Option<Bound<'_, PyArray3<f64>>>) {
+        (
+            self.velocity.into_pyarray(py),
+            self.gradient.map(|g| g.into_pyarray(py)),
+        )
+    }
+}
+
+/// `value` of the integer parameter `name` as a count, or `err` saying it is negative.
+fn non_negative(name: &str, value: i64, err: impl Fn(String) -> PyErr) -> PyResult<usize> {
+    usize::try_from(value).map_err(|_| err(format!("{name} = {value} is negative")))
 }
 
 /// A dedicated thread pool of `threads` threads, or the global one for `None`.
-fn thread_pool(threads: Option<usize>) -> PyResult<Option<rayon::ThreadPool>> {
+fn thread_pool(threads: Option<i64>) -> PyResult<Option<rayon::ThreadPool>> {
     match threads {
         None => Ok(None),
-        Some(0) => Err(InvalidParamsError::new_err(
-            "threads must be at least 1 (or None for every core)",
-        )),
+        Some(n) if n < 1 => Err(InvalidParamsError::new_err(format!(
+            "threads must be at least 1 (or None for every core), not {n}"
+        ))),
         Some(n) => rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
+            .num_threads(usize::try_from(n).unwrap_or(usize::MAX))
             .build()
             .map(Some)
             .map_err(|e| FmmError::new_err(format!("cannot start {n} threads: {e}"))),
@@ -282,7 +388,10 @@ impl Images {
     /// angles 2πk/Z.
     #[staticmethod]
     #[pyo3(signature = (z, axis = [0.0, 0.0, 1.0], origin = [0.0, 0.0, 0.0]))]
-    fn rotational(z: usize, axis: [f64; 3], origin: [f64; 3]) -> PyResult<Self> {
+    fn rotational(z: i64, axis: [f64; 3], origin: [f64; 3]) -> PyResult<Self> {
+        let z = non_negative("Z", z, |m| {
+            InvalidImagesError::new_err(format!("invalid images: {m}; use Z ≥ 1"))
+        })?;
         let inner = vortex_fmm::Images::rotational(z, vec3("axis", axis)?, vec3("origin", origin)?).map_err(to_py)?;
         Ok(Self { inner })
     }
@@ -298,7 +407,15 @@ impl Images {
     /// A finite lattice of translations Σ k_i v_i, with k_i in −counts[i]..=counts[i] (1 to 3
     /// vectors).
     #[staticmethod]
-    fn lattice(vectors: Vec<[f64; 3]>, counts: Vec<usize>) -> PyResult<Self> {
+    fn lattice(vectors: Vec<[f64; 3]>, counts: Vec<i64>) -> PyResult<Self> {
+        let counts = counts
+            .iter()
+            .map(|&c| {
+                non_negative("lattice count", c, |m| {
+                    InvalidImagesError::new_err(format!("invalid images: {m}; counts are ≥ 0"))
+                })
+            })
+            .collect::<PyResult<Vec<_>>>()?;
         let v = vectors
             .iter()
             .map(|&v| vec3("lattice vector", v))
@@ -308,10 +425,9 @@ impl Images {
     }
 
     /// Every product of a copy of `self` with a copy of `other` (e.g. rotation + mirror).
-    fn combine(&self, other: &Images) -> Self {
-        Self {
-            inner: self.inner.combine(&other.inner),
-        }
+    fn combine(&self, other: &Images) -> PyResult<Self> {
+        let inner = self.inner.try_combine(&other.inner).map_err(to_py)?;
+        Ok(Self { inner })
     }
 
     /// The copies as (R, t) pairs, x ↦ R x + t, identity first: R a (3, 3) list, t a 3-list.
@@ -377,13 +493,30 @@ fn kernel_spec(kernel: &str, sigma: Option<f64>) -> PyResult<KernelSpec> {
 /// the mollified one agrees with it to that relative amount (faster; the default None keeps the
 /// kernel's own switch, 8σ for the Gaussian); tolerance mode sets it to tol/10 itself.
 /// Kernels: "gaussian" (σ = standard deviation), "singular", "rosenhead-moore",
-/// "winckelmans-leonard" (σ = core radius δ). `threads=None` uses every core.
-#[pyclass(module = "vortex_fmm")]
+/// "winckelmans-leonard" (σ = core radius δ). `threads=None` uses every core. An `Fmm` may be
+/// shared by threads: their calls on it run one at a time.
+#[pyclass(module = "vortex_fmm", frozen)]
 struct Fmm {
+    /// The engine, its workspace and the last stats; locked without the GIL (see `with_state`).
+    state: Mutex<FmmState>,
+    pool: Option<rayon::ThreadPool>,
+    spec: KernelSpec,
+    accuracy: Accuracy,
+}
+
+/// The mutable part of an `Fmm`.
+struct FmmState {
     fmm: AnyFmm,
     field: Field,
     stats: Option<Stats>,
-    pool: Option<rayon::ThreadPool>,
+}
+
+impl Fmm {
+    /// Runs `f` on the locked state with the GIL released, so that a thread waiting for another's
+    /// evaluation does not hold the GIL (which that evaluation never needs).
+    fn with_state<R: Send>(&self, py: Python<'_>, f: impl FnOnce(&mut FmmState) -> R + Send) -> R {
+        py.detach(|| f(&mut self.state.lock().unwrap_or_else(PoisonError::into_inner)))
+    }
 }
 
 #[pymethods]
@@ -394,13 +527,22 @@ impl Fmm {
     fn new(
         kernel: &str,
         sigma: Option<f64>,
-        order: Option<usize>,
+        order: Option<i64>,
         theta: Option<f64>,
-        leaf_size: Option<usize>,
+        leaf_size: Option<i64>,
         tol: Option<f64>,
-        threads: Option<usize>,
+        threads: Option<i64>,
         singular_tol: Option<f64>,
     ) -> PyResult<Self> {
+        let param = |name: &str, v: Option<i64>| {
+            v.map(|v| {
+                non_negative(name, v, |m| {
+                    InvalidParamsError::new_err(format!("invalid FMM parameters: {m}"))
+                })
+            })
+            .transpose()
+        };
+        let (order, leaf_size) = (param("order", order)?, param("leaf_size", leaf_size)?);
         let spec = kernel_spec(kernel, sigma)?;
         let accuracy = match tol {
             Some(eps) => {
@@ -423,10 +565,15 @@ impl Fmm {
                 })
             }
         };
+        let fmm = AnyFmm::new(spec, accuracy).map_err(to_py)?;
         Ok(Self {
-            fmm: AnyFmm::new(spec, accuracy).map_err(to_py)?,
-            field: Field::default(),
-            stats: None,
+            spec: fmm.kernel_spec(),
+            accuracy: fmm.accuracy(),
+            state: Mutex::new(FmmState {
+                fmm,
+                field: Field::default(),
+                stats: None,
+            }),
             pool: thread_pool(threads)?,
         })
     }
@@ -441,7 +588,7 @@ impl Fmm {
     #[pyo3(signature = (positions, alpha = None, source = None, dipole = None, *, targets = None, gradient = false, images = None, core_sizes = None))]
     #[allow(clippy::too_many_arguments, clippy::type_complexity)]
     fn evaluate<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         positions: &Bound<'py, PyAny>,
         alpha: Option<&Bound<'py, PyAny>>,
@@ -455,36 +602,43 @@ impl Fmm {
         let inputs = Inputs::extract(positions, alpha, source, dipole, core_sizes, targets, images, gradient)?;
         let (s, t) = inputs.views();
         let (images, output) = (&inputs.images, inputs.output);
-        let Self { fmm, field, pool, .. } = self;
-        let stats = py
-            .detach(|| install(pool, || fmm.evaluate_with_images_into(&s, t, images, output, field)))
+        let pool = &self.pool;
+        let arrays = self
+            .with_state(py, |st| {
+                let FmmState { fmm, field, stats } = st;
+                *stats = Some(install(pool, || {
+                    fmm.evaluate_with_images_into(&s, t, images, output, field)
+                })?);
+                Ok(FieldArrays::new(field, output == Output::VelocityGradient))
+            })
             .map_err(to_py)?;
-        self.stats = Some(stats);
-        Ok(field_to_numpy(py, &self.field))
+        Ok(arrays.into_numpy(py))
     }
 
     /// Diagnostics of the last evaluation (a dict; None before the first).
     #[getter]
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        self.stats.as_ref().map(|s| stats_dict(py, s)).transpose()
+        self.with_state(py, |st| st.stats)
+            .map(|s| stats_dict(py, &s))
+            .transpose()
     }
 
     /// The kernel's name.
     #[getter]
     fn kernel(&self) -> &'static str {
-        self.fmm.kernel_spec().name()
+        self.spec.name()
     }
 
     /// σ (or δ) of a mollified kernel; None for the singular kernel.
     #[getter]
     fn sigma(&self) -> Option<f64> {
-        self.fmm.kernel_spec().core_size()
+        self.spec.core_size()
     }
 
     /// The requested tolerance, or None with fixed parameters.
     #[getter]
     fn tol(&self) -> Option<f64> {
-        match self.fmm.accuracy() {
+        match self.accuracy {
             Accuracy::Tolerance(eps) => Some(eps),
             Accuracy::Fixed(_) => None,
         }
@@ -492,18 +646,19 @@ impl Fmm {
 
     /// (order, theta, leaf_size): the fixed ones, or those tolerance mode chose last.
     #[getter]
-    fn params(&self) -> (usize, f64, usize) {
-        let p = self.fmm.params();
+    fn params(&self, py: Python<'_>) -> (usize, f64, usize) {
+        let p = self.with_state(py, |st| st.fmm.params());
         (p.order, p.theta, p.leaf_size)
     }
 
-    fn __repr__(&self) -> String {
-        let (order, theta, leaf) = self.params();
-        let core = self.sigma().map(|s| format!(", sigma={s}")).unwrap_or_default();
+    /// Floats as Python writes them (`{:?}`: 1e-300, not 300 zeros).
+    fn __repr__(&self, py: Python<'_>) -> String {
+        let (order, theta, leaf) = self.params(py);
+        let core = self.sigma().map(|s| format!(", sigma={s:?}")).unwrap_or_default();
         match self.tol() {
-            Some(eps) => format!("Fmm(kernel={:?}{core}, tol={eps})", self.kernel()),
+            Some(eps) => format!("Fmm(kernel={:?}{core}, tol={eps:?})", self.kernel()),
             None => format!(
-                "Fmm(kernel={:?}{core}, order={order}, theta={theta}, leaf_size={leaf})",
+                "Fmm(kernel={:?}{core}, order={order}, theta={theta:?}, leaf_size={leaf})",
                 self.kernel()
             ),
         }
@@ -526,7 +681,7 @@ fn direct<'py>(
     images: Option<&Images>,
     kernel: &str,
     sigma: Option<f64>,
-    threads: Option<usize>,
+    threads: Option<i64>,
     core_sizes: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Option<Bound<'py, PyArray3<f64>>>)> {
     let spec = kernel_spec(kernel, sigma)?;
@@ -534,10 +689,13 @@ fn direct<'py>(
     let inputs = Inputs::extract(positions, alpha, source, dipole, core_sizes, targets, images, gradient)?;
     let (s, t) = inputs.views();
     let (images, output) = (&inputs.images, inputs.output);
-    let field = py
-        .detach(|| install(&pool, || direct_evaluate(&spec, &s, t, images, output, Par::Rayon)))
+    let arrays = py
+        .detach(|| {
+            install(&pool, || direct_evaluate(&spec, &s, t, images, output, Par::Rayon))
+                .map(|f| FieldArrays::new(&f, output == Output::VelocityGradient))
+        })
         .map_err(to_py)?;
-    Ok(field_to_numpy(py, &field))
+    Ok(arrays.into_numpy(py))
 }
 
 /// The module.
@@ -551,6 +709,7 @@ fn vortex_fmm_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(direct, m)?)?;
     m.add("FmmError", py.get_type::<FmmError>())?;
     m.add("NonFiniteError", py.get_type::<NonFiniteError>())?;
+    m.add("OutOfRangeError", py.get_type::<OutOfRangeError>())?;
     m.add("InvalidCoreSizeError", py.get_type::<InvalidCoreSizeError>())?;
     m.add("LengthMismatchError", py.get_type::<LengthMismatchError>())?;
     m.add("ShapeError", py.get_type::<ShapeError>())?;

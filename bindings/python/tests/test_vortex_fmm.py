@@ -321,7 +321,7 @@ def message(exc):
 
 
 def test_exception_hierarchy():
-    for e in [vf.NonFiniteError, vf.InvalidCoreSizeError, vf.LengthMismatchError, vf.ShapeError,
+    for e in [vf.NonFiniteError, vf.OutOfRangeError, vf.InvalidCoreSizeError, vf.LengthMismatchError, vf.ShapeError,
               vf.InvalidParamsError, vf.InvalidImagesError, vf.UnknownKernelError]:
         assert issubclass(e, vf.FmmError) and issubclass(e, ValueError)
 
@@ -415,3 +415,149 @@ def test_error_leaves_the_evaluator_usable(cloud):
         fmm.evaluate(bad, alpha)
     u2, _ = fmm.evaluate(x, alpha)
     np.testing.assert_array_equal(u, u2)
+
+
+# ---------------------------------------------------------------------------------------------
+# Hardening: inputs an honest user may pass by mistake, and sharing an Fmm between threads.
+
+
+def test_out_of_range_inputs_raise_out_of_range_error(cloud):
+    # Finite values beyond ±1e150 were a bare FmmError; they have their own subclass now.
+    x, alpha, _, sigma = cloud
+    fmm = vf.Fmm("gaussian", sigma=sigma)
+    far = x[:4].copy()
+    far[1, 0] = 1e200
+    with pytest.raises(vf.OutOfRangeError) as e:
+        fmm.evaluate(far, alpha[:4])
+    assert message(e).startswith("source position at index 1 has a component 1e200, beyond ±1e150")
+    strong = alpha[:4].copy()
+    strong[2, 2] = -1e200
+    with pytest.raises(vf.OutOfRangeError) as e:
+        vf.direct(x[:4], strong, sigma=sigma)
+    assert message(e).startswith("vortex strength at index 2")
+    with pytest.raises(vf.OutOfRangeError) as e:
+        fmm.evaluate(x[:4], alpha[:4], images=vf.Images.mirror([0, 0, 1], point=[0, 0, 1e300]))
+    assert "image copy 1" in message(e)
+
+
+def test_too_many_images_raise_invalid_images_error():
+    # combine used to panic (pyo3 PanicException, a BaseException that `except Exception` misses);
+    # rotational and lattice raised a bare FmmError.
+    for build in [lambda: vf.Images.rotational(10**7), lambda: vf.Images.lattice([[1, 0, 0]], [10**7]),
+                  lambda: vf.Images.rotational(1000).combine(vf.Images.rotational(1001))]:
+        with pytest.raises(vf.InvalidImagesError) as e:
+            build()
+        assert "image copies exceed the maximum 1000000" in message(e)
+
+
+def test_negative_integer_parameters_name_the_parameter():
+    # They raised OverflowError("can't convert negative int to unsigned"), naming nothing.
+    for kw, needle in [(dict(order=-1), "order = -1 is negative"), (dict(leaf_size=-5), "leaf_size = -5 is negative"),
+                       (dict(threads=-1), "threads must be at least 1 (or None for every core), not -1")]:
+        with pytest.raises(vf.InvalidParamsError) as e:
+            vf.Fmm("gaussian", sigma=0.1, **kw)
+        assert needle in message(e)
+    with pytest.raises(vf.InvalidParamsError) as e:
+        vf.direct(np.zeros((1, 3)), np.zeros((1, 3)), sigma=0.1, threads=-2)
+    assert "not -2" in message(e)
+    with pytest.raises(vf.InvalidImagesError) as e:
+        vf.Images.rotational(-1)
+    assert message(e) == "invalid images: Z = -1 is negative; use Z ≥ 1"
+    with pytest.raises(vf.InvalidImagesError) as e:
+        vf.Images.lattice([[1, 0, 0]], [-1])
+    assert "lattice count = -1 is negative" in message(e)
+
+
+def test_lossy_dtypes_are_refused(cloud):
+    # numpy casts complex to float64 dropping the imaginary part (a warning only), booleans to 0/1,
+    # and a masked array to its data with the mask ignored: all were computed silently.
+    x, alpha, source, sigma = cloud
+    fmm = vf.Fmm("gaussian", sigma=sigma)
+    cases = [(dict(positions=x + 1j), "positions", "complex"),
+             (dict(positions=x, alpha=alpha > 0), "alpha", "boolean"),
+             (dict(positions=x, alpha=alpha, source=source.astype(complex)), "source", "complex"),
+             (dict(positions=x.astype(str), alpha=alpha), "positions", "not a real number type"),
+             (dict(positions=np.ma.array(x, mask=np.zeros(x.shape, bool)), alpha=alpha), "positions", "masked array")]
+    for kw, name, needle in cases:
+        with pytest.raises(vf.ShapeError) as e:
+            fmm.evaluate(**kw)
+        assert message(e).startswith(name) and needle in message(e), message(e)
+    assert fmm.stats is None
+    # Real types still convert: float32, int and object arrays of floats.
+    u, _ = fmm.evaluate(x.astype(np.int64), alpha)
+    u2, _ = fmm.evaluate(x.astype(np.int64).astype(object), alpha)
+    np.testing.assert_array_equal(u, u2)
+    u3, _ = fmm.evaluate(x.astype(np.float32), alpha.astype(np.float32))
+    u4, _ = fmm.evaluate(x.astype(np.float32).astype(np.float64), alpha.astype(np.float32).astype(np.float64))
+    np.testing.assert_array_equal(u3, u4)
+
+
+def test_shape_errors_say_what_was_given(cloud):
+    x, alpha, _, sigma = cloud
+    fmm = vf.Fmm("gaussian", sigma=sigma)
+    prefix = "positions must be a 2-D array of shape (N, 3) of real numbers; "
+    for positions, got in [(x[0], "got a 1-D array of shape (3,); for one point pass [[x, y, z]] or a.reshape(1, 3)"),
+                           (np.float64(1.0), "got a 0-D array of shape ()"),
+                           (x[:2, :, None], "got a 3-D array of shape (2, 3, 1)"),
+                           ([[1.0, 2.0, 3.0], [1.0, 2.0]], "got a sequence that is not a rectangular array of numbers (rows of different lengths?)")]:
+        with pytest.raises(vf.ShapeError) as e:
+            fmm.evaluate(positions, alpha[:2])
+        assert message(e) == prefix + got
+    with pytest.raises(vf.ShapeError) as e:
+        fmm.evaluate(x, alpha, alpha)
+    assert message(e) == f"source must be a 1-D array of shape (N,) of real numbers; got a 2-D array of shape ({len(x)}, 3)"
+
+
+def test_empty_and_single_particle_problems(cloud):
+    # gradient=True with M = 0 returned None instead of a (0, 3, 3) array.
+    x, alpha, _, sigma = cloud
+    fmm = vf.Fmm("gaussian", sigma=sigma)
+    u, g = fmm.evaluate(np.zeros((0, 3)), np.zeros((0, 3)), gradient=True)
+    assert u.shape == (0, 3) and g.shape == (0, 3, 3)
+    u, g = fmm.evaluate(x, alpha, targets=np.zeros((0, 3)), gradient=True)
+    assert u.shape == (0, 3) and g.shape == (0, 3, 3)
+    u, _ = fmm.evaluate(np.zeros((0, 3)), np.zeros((0, 3)), targets=x[:5])
+    np.testing.assert_array_equal(u, np.zeros((5, 3)))
+    u, g = fmm.evaluate(x[:1], alpha[:1], targets=x[1:4], gradient=True)
+    ud, gd = vf.direct(x[:1], alpha[:1], targets=x[1:4], gradient=True, sigma=sigma)
+    assert rel(u, ud) < 1e-14 and rel(g, gd) < 1e-14
+
+
+def test_one_fmm_shared_by_threads(cloud):
+    # Calls from several threads on one Fmm run one at a time with the serial result; they raised
+    # RuntimeError("Already borrowed"), and reading stats during an evaluation did too.
+    x, alpha, _, sigma = cloud
+    rng = np.random.default_rng(12)
+    xs, al = rng.random((20000, 3)), rng.standard_normal((20000, 3))
+    fmm = vf.Fmm("gaussian", sigma=0.01, order=6, threads=2)
+    ref, _ = fmm.evaluate(xs, al)
+    results, errors = [], []
+
+    def work():
+        try:
+            for _ in range(3):
+                results.append(fmm.evaluate(xs, al)[0])
+        except BaseException as e:  # noqa: B036 - any failure of the worker is the test's failure
+            errors.append(repr(e))
+
+    def read_stats():
+        try:
+            for _ in range(200):
+                assert fmm.stats["n_m2l"] > 0 and fmm.params[0] == 6
+        except BaseException as e:  # noqa: B036
+            errors.append(repr(e))
+
+    threads = [threading.Thread(target=work) for _ in range(3)] + [threading.Thread(target=read_stats)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    assert len(results) == 9
+    for u in results:
+        np.testing.assert_array_equal(u, ref)
+
+
+def test_repr_writes_floats_as_python_does():
+    assert repr(vf.Fmm("gaussian", sigma=1e-300)) == 'Fmm(kernel="gaussian", sigma=1e-300, order=6, theta=0.5, leaf_size=64)'
+    assert repr(vf.Fmm("gaussian", sigma=0.05, tol=1e-6)) == 'Fmm(kernel="gaussian", sigma=0.05, tol=1e-6)'
