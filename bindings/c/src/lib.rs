@@ -103,9 +103,10 @@ pub struct VfmmStats {
 /// stats behind a lock (calls on one handle from several threads run one at a time), and its
 /// thread pool.
 ///
-/// The pointer C holds is a key of [`FMMS`], never dereferenced: a freed or foreign pointer is
-/// refused ([`VFMM_ERR_INVALID_HANDLE`]) instead of being read, and a handle freed while another
-/// thread evaluates with it lives until that call returns.
+/// The pointer C holds is a key of the registry of live evaluators (`FMMS`), never
+/// dereferenced: a freed or foreign pointer is refused ([`VFMM_ERR_INVALID_HANDLE`]) instead of
+/// being read, and a handle freed while another thread evaluates with it lives until that call
+/// returns.
 pub struct VfmmFmm {
     state: Mutex<FmmState>,
     pool: Option<rayon::ThreadPool>,
@@ -126,7 +127,7 @@ impl VfmmFmm {
 }
 
 /// A set of image copies of the sources (`vfmm_images` in C); like [`VfmmFmm`], its pointer is a
-/// key of [`IMAGES`].
+/// key of the registry of live image sets (`IMAGES`).
 pub struct VfmmImages(Images);
 
 /// The live handles of one type, by address: what `*_create` returned and `*_free` has not freed.
