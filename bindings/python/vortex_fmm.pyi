@@ -93,7 +93,8 @@ class Fmm:
     Tolerance mode: Fmm("gaussian", sigma=0.05, tol=1e-6) chooses order, theta and leaf size so
     that the relative L2 errors of u and ∇u are ≤ tol on a sampled direct check (see `stats`).
     `sigma` is the Gaussian's standard deviation or the algebraic kernels' core radius δ; the
-    singular kernel takes none. `threads=None` uses every core; results are identical for any
+    singular kernel takes none. `threads=None` uses every core (else 1 to 4096 threads in a pool
+    of this evaluator's own); results are identical for any
     thread count. An Fmm may be shared by Python threads: their calls on it run one at a time
     (waiting without the GIL), and `stats` waits for a running evaluation.
     """

@@ -46,6 +46,9 @@ extern "C" {
 #define VFMM_ERR_INVALID_HANDLE 10    /* a handle that was freed already, or not made by this library */
 #define VFMM_ERR_INTERNAL 99          /* a bug in the library; the message says where */
 
+/* The largest thread count of vfmm_options.threads and vfmm_direct. */
+#define VFMM_MAX_THREADS 4096
+
 /* Kernel codes. */
 #define VFMM_KERNEL_SINGULAR 0
 #define VFMM_KERNEL_GAUSSIAN 1
@@ -59,7 +62,8 @@ typedef struct vfmm_options {
     int32_t leaf_size; /* largest number of points in a leaf (default 64) */
     double tol;        /* > 0: tolerance mode, relative L2 error of u (and grad u) <= tol; order,
                           theta and leaf_size are then chosen by the engine. 0: fixed (default). */
-    int32_t threads;   /* 0: every core (default); k > 0: a pool of k threads owned by the handle */
+    int32_t threads;   /* 0: every core (default); 0 < k <= VFMM_MAX_THREADS: a pool of k threads
+                          owned by the handle */
     double singular_tol; /* fixed mode: in (0, 1), pairs whose kernel agrees with the singular one to
                             this relative amount take the singular form (faster); 0: the kernel's
                             own switch (default, 8 sigma for the Gaussian). Tolerance mode sets it
@@ -109,7 +113,7 @@ int32_t vfmm_evaluate(vfmm_fmm *fmm, size_t n, const double *positions, const do
                       const vfmm_images *images, double *velocity, double *gradient);
 
 /* The direct O(n m) sum with the arguments of vfmm_evaluate, for `kernel` and `core_size`
- * (threads: 0 for every core). The oracle to check the FMM against. */
+ * (threads: 0 for every core, else at most VFMM_MAX_THREADS). The oracle to check the FMM against. */
 int32_t vfmm_direct(int32_t kernel, double core_size, int32_t threads, size_t n,
                     const double *positions, const double *alpha, const double *source,
                     const double *dipole, size_t m, const double *targets,

@@ -497,9 +497,17 @@ fn kernel_spec(kernel: i32, core_size: f64) -> Result<KernelSpec, Failure> {
     Ok(KernelSpec::from_name(name, Some(core_size))?)
 }
 
+/// The most threads a handle's pool may have: a pool's threads are started at once, so a count
+/// far beyond any machine's cores (a typo, a garbage value) would exhaust memory.
+pub const VFMM_MAX_THREADS: i32 = 4096;
+
 fn thread_pool(threads: i32) -> Result<Option<rayon::ThreadPool>, Failure> {
     match usize::try_from(threads) {
         Ok(0) => Ok(None),
+        Ok(_) if threads > VFMM_MAX_THREADS => Err(Failure(
+            VFMM_ERR_INVALID_PARAMS,
+            format!("threads = {threads} exceeds the maximum {VFMM_MAX_THREADS}; use 0 for every core"),
+        )),
         Ok(n) => rayon::ThreadPoolBuilder::new()
             .num_threads(n)
             .build()

@@ -314,6 +314,11 @@ static void test_errors(void) {
     o = vfmm_default_options();
     o.threads = -1;
     expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, &o, &fmm), VFMM_ERR_INVALID_PARAMS, "threads", "threads");
+    o.threads = 1000000; /* was started: a million threads */
+    expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, &o, &fmm), VFMM_ERR_INVALID_PARAMS,
+           "threads = 1000000 exceeds the maximum 4096", "threads 1e6");
+    expect(vfmm_direct(VFMM_KERNEL_GAUSSIAN, 0.1, VFMM_MAX_THREADS + 1, 2, x, a, NULL, NULL, 2, NULL, NULL, u, NULL),
+           VFMM_ERR_INVALID_PARAMS, "exceeds the maximum", "direct threads 4097");
     expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, NULL, NULL), VFMM_ERR_NULL_POINTER, "out is NULL", "out NULL");
 
     CHECK(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, NULL, &fmm) == VFMM_OK, "create");

@@ -333,12 +333,19 @@ fn non_negative(name: &str, value: i64, err: impl Fn(String) -> PyErr) -> PyResu
     usize::try_from(value).map_err(|_| err(format!("{name} = {value} is negative")))
 }
 
+/// The most threads of a dedicated pool: its threads are started at once, so a count far beyond
+/// any machine's cores (a typo) would exhaust memory. As the C interface's `VFMM_MAX_THREADS`.
+const MAX_THREADS: i64 = 4096;
+
 /// A dedicated thread pool of `threads` threads, or the global one for `None`.
 fn thread_pool(threads: Option<i64>) -> PyResult<Option<rayon::ThreadPool>> {
     match threads {
         None => Ok(None),
         Some(n) if n < 1 => Err(InvalidParamsError::new_err(format!(
             "threads must be at least 1 (or None for every core), not {n}"
+        ))),
+        Some(n) if n > MAX_THREADS => Err(InvalidParamsError::new_err(format!(
+            "threads = {n} exceeds the maximum {MAX_THREADS}; use None for every core"
         ))),
         Some(n) => rayon::ThreadPoolBuilder::new()
             .num_threads(usize::try_from(n).unwrap_or(usize::MAX))

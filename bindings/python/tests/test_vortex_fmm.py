@@ -453,7 +453,9 @@ def test_too_many_images_raise_invalid_images_error():
 def test_negative_integer_parameters_name_the_parameter():
     # They raised OverflowError("can't convert negative int to unsigned"), naming nothing.
     for kw, needle in [(dict(order=-1), "order = -1 is negative"), (dict(leaf_size=-5), "leaf_size = -5 is negative"),
-                       (dict(threads=-1), "threads must be at least 1 (or None for every core), not -1")]:
+                       (dict(threads=-1), "threads must be at least 1 (or None for every core), not -1"),
+                       # A million threads used to be started.
+                       (dict(threads=10**6), "threads = 1000000 exceeds the maximum 4096")]:
         with pytest.raises(vf.InvalidParamsError) as e:
             vf.Fmm("gaussian", sigma=0.1, **kw)
         assert needle in message(e)
