@@ -34,7 +34,7 @@ extern "C" {
 
 /* Status codes. */
 #define VFMM_OK 0
-#define VFMM_ERR_NULL_POINTER 1       /* a required pointer is NULL (or a double array misaligned) */
+#define VFMM_ERR_NULL_POINTER 1       /* a required pointer is NULL (or an array or struct misaligned) */
 #define VFMM_ERR_NON_FINITE 2         /* a NaN or infinity in an input array (message: which, index) */
 #define VFMM_ERR_INVALID_CORE_SIZE 3  /* a mollified kernel's core size is not finite and > 0 */
 #define VFMM_ERR_INVALID_PARAMS 4     /* order > 20, theta outside [0, 1), leaf_size < 1, tol outside (0, 1), ... */
@@ -134,7 +134,8 @@ int32_t vfmm_direct_cores(int32_t kernel, double core_size, int32_t threads, siz
                           const double *targets, const vfmm_images *images, double *velocity,
                           double *gradient);
 
-/* Diagnostics of the last successful vfmm_evaluate on this handle. */
+/* Diagnostics of the last successful vfmm_evaluate on this handle (VFMM_ERR_INVALID_PARAMS,
+ * "no evaluation yet", before the first). */
 int32_t vfmm_last_stats(const vfmm_fmm *fmm, vfmm_stats *out);
 
 /* Image sets. Vortex strengths map as pseudovectors (det(R) R alpha), source strengths are

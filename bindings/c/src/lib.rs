@@ -590,8 +590,13 @@ pub unsafe extern "C" fn vfmm_create(
         }
         let o = if options.is_null() {
             vfmm_default_options()
+        } else if !options.is_aligned() {
+            return Err(Failure(
+                VFMM_ERR_NULL_POINTER,
+                "options is not aligned for vfmm_options; pass a vfmm_options variable".to_string(),
+            ));
         } else {
-            // SAFETY: non-null, and the caller guarantees it points to a vfmm_options.
+            // SAFETY: non-null and aligned, and the caller guarantees it points to a vfmm_options.
             unsafe { *options }
         };
         let spec = kernel_spec(kernel, core_size)?;
@@ -943,7 +948,13 @@ pub unsafe extern "C" fn vfmm_images_lattice(
         let c: &[i32] = if n_vectors == 0 {
             &[]
         } else {
-            // SAFETY: non-null with n_vectors ints, the caller's guarantee.
+            if !counts.is_aligned() {
+                return Err(Failure(
+                    VFMM_ERR_NULL_POINTER,
+                    "counts is not aligned for int32_t; pass an int32_t array".to_string(),
+                ));
+            }
+            // SAFETY: non-null and aligned with n_vectors (≤ 3) ints, the caller's guarantee.
             unsafe { std::slice::from_raw_parts(counts, n_vectors) }
         };
         let c = c

@@ -418,6 +418,19 @@ static void test_misaligned_and_huge_counts(void) {
     expect(vfmm_evaluate(fmm, 2, x, a, NULL, NULL, SIZE_MAX / 4, x, NULL, u, NULL), VFMM_ERR_LENGTH_MISMATCH,
            "too large", "m = SIZE_MAX / 4");
     CHECK(u[0] == 42 && u[5] == 42, "output written on error");
+    /* Misaligned int and struct pointers were read as they were (undefined behaviour). */
+    int32_t ibuf[4] = {1, 1, 1, 1};
+    const int32_t *mis_counts = (const int32_t *)((const char *)ibuf + 1);
+    const double z1[3] = {0, 0, 1};
+    vfmm_images *im = NULL;
+    expect(vfmm_images_lattice(1, z1, mis_counts, &im), VFMM_ERR_NULL_POINTER, "counts is not aligned",
+           "misaligned counts");
+    static double obuf[16];
+    const vfmm_options *mis_options = (const vfmm_options *)((const char *)obuf + 4);
+    vfmm_fmm *other = NULL;
+    expect(vfmm_create(VFMM_KERNEL_GAUSSIAN, 0.1, mis_options, &other), VFMM_ERR_NULL_POINTER,
+           "options is not aligned", "misaligned options");
+    CHECK(im == NULL && other == NULL, "handle written on error");
     vfmm_free(fmm);
 }
 
