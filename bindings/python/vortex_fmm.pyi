@@ -1,9 +1,9 @@
 """Type hints of vortex_fmm, the Python binding of the vortex-fmm engine.
 
 Shapes: N source particles, M targets. Points and vectors are (N, 3) / (M, 3) float64 arrays
-(C-contiguous float64 is read in place; any other array-like of real numbers, e.g. float32, int,
-Fortran-ordered or strided, is converted once; complex, boolean, string and masked arrays are
-refused with ShapeError). N = 0 and M = 0 are valid. Gradients are (M, 3, 3) with
+(C-contiguous aligned float64 is read in place; any other array-like of real numbers, e.g.
+float32, int, Fortran-ordered, strided or unaligned, is converted once; complex, boolean, string
+and masked arrays are refused with ShapeError). N = 0 and M = 0 are valid. Gradients are (M, 3, 3) with
 g[n, i, j] = ∂u_i/∂x_j. Results are in the caller's order of targets.
 
 Integer parameters (order, leaf_size, threads, Z, lattice counts) that are negative raise the

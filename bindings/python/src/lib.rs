@@ -14,8 +14,8 @@ use numpy::ndarray::{Array2, Array3};
 use std::sync::{Mutex, PoisonError};
 
 use numpy::{
-    AllowTypeChange, IntoPyArray, PyArray2, PyArray3, PyArrayDescrMethods, PyArrayLike1, PyArrayLike2, PyUntypedArray,
-    PyUntypedArrayMethods,
+    AllowTypeChange, IntoPyArray, PyArray2, PyArray3, PyArrayDescrMethods, PyArrayLike1, PyArrayLike2, PyArrayMethods,
+    PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::create_exception;
 use pyo3::exceptions::PyValueError;
@@ -97,10 +97,27 @@ fn to_py(e: vortex_fmm::FmmError) -> PyErr {
     }
 }
 
-/// An (N, 3) float64 array, borrowed in place when it is C-contiguous, else copied once.
+/// An (N, 3) float64 array, borrowed in place when it is C-contiguous and aligned, else copied
+/// once (by numpy).
 struct Vectors<'py> {
     array: PyArrayLike2<'py, f64, AllowTypeChange>,
-    copy: Option<Vec<f64>>,
+}
+
+/// Whether `array` can be read in place as a slice: C order (Fortran order is contiguous too,
+/// but its rows are not (x, y, z)) and aligned for f64 (an array at an odd byte offset, e.g. from
+/// np.frombuffer, is not; neither is one with strides that are not multiples of 8).
+fn readable_in_place(array: &Bound<'_, PyUntypedArray>) -> bool {
+    array.is_c_contiguous() && array.is_aligned()
+}
+
+/// A fresh C-ordered, aligned float64 copy of `obj`, made by numpy (which reads any strides,
+/// alignment and byte order).
+fn fresh_copy<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let np = obj.py().import("numpy")?;
+    let kwargs = PyDict::new(obj.py());
+    kwargs.set_item("dtype", "float64")?;
+    kwargs.set_item("order", "C")?;
+    np.call_method("array", (obj,), Some(&kwargs))
 }
 
 /// Refuses what numpy would cast to float64 with a loss of meaning: complex (the imaginary part
@@ -190,9 +207,11 @@ impl<'py> Vectors<'py> {
                 shape[0], shape[1]
             )));
         }
-        // `as_slice` also accepts Fortran order, which is not (x, y, z) rows: test C order.
-        let copy = (!array.is_c_contiguous()).then(|| array.as_array().iter().copied().collect());
-        Ok(Self { array, copy })
+        if readable_in_place(array.as_untyped()) {
+            return Ok(Self { array });
+        }
+        let array: PyArrayLike2<'py, f64, AllowTypeChange> = fresh_copy(array.as_any())?.extract()?;
+        Ok(Self { array })
     }
 
     fn optional(name: &str, obj: Option<&Bound<'py, PyAny>>) -> PyResult<Option<Self>> {
@@ -200,18 +219,17 @@ impl<'py> Vectors<'py> {
     }
 
     fn as_vec3(&self) -> &[Vec3] {
-        let flat: &[f64] = match &self.copy {
-            Some(v) => v,
-            None => self.array.as_slice().expect("checked contiguous at extraction"),
-        };
+        let flat = self
+            .array
+            .as_slice()
+            .expect("C-contiguous and aligned since extraction");
         bytemuck::cast_slice(flat)
     }
 }
 
-/// An (N,) float64 array, borrowed in place when contiguous, else copied once.
+/// An (N,) float64 array, borrowed in place when contiguous and aligned, else copied once.
 struct Scalars<'py> {
     array: PyArrayLike1<'py, f64, AllowTypeChange>,
-    copy: Option<Vec<f64>>,
 }
 
 impl<'py> Scalars<'py> {
@@ -226,16 +244,15 @@ impl<'py> Scalars<'py> {
                 describe(obj)
             ))
         })?;
-        // A contiguous 1-D array is read in place; a strided one is copied.
-        let copy = (!array.is_c_contiguous()).then(|| array.as_array().iter().copied().collect());
-        Ok(Some(Self { array, copy }))
+        if readable_in_place(array.as_untyped()) {
+            return Ok(Some(Self { array }));
+        }
+        let array: PyArrayLike1<'py, f64, AllowTypeChange> = fresh_copy(array.as_any())?.extract()?;
+        Ok(Some(Self { array }))
     }
 
     fn as_slice(&self) -> &[f64] {
-        match &self.copy {
-            Some(v) => v,
-            None => self.array.as_slice().expect("checked contiguous at extraction"),
-        }
+        self.array.as_slice().expect("contiguous and aligned since extraction")
     }
 }
 

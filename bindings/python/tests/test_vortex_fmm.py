@@ -563,3 +563,22 @@ def test_one_fmm_shared_by_threads(cloud):
 def test_repr_writes_floats_as_python_does():
     assert repr(vf.Fmm("gaussian", sigma=1e-300)) == 'Fmm(kernel="gaussian", sigma=1e-300, order=6, theta=0.5, leaf_size=64)'
     assert repr(vf.Fmm("gaussian", sigma=0.05, tol=1e-6)) == 'Fmm(kernel="gaussian", sigma=0.05, tol=1e-6)'
+
+
+def test_unaligned_arrays_are_copied(cloud):
+    # A C-contiguous float64 array at an odd byte offset (np.frombuffer, a packed record) is not
+    # aligned for float64: reading it in place failed with a PanicException.
+    x, alpha, source, sigma = cloud
+    u0, _ = vf.direct(x, alpha, source, sigma=sigma)
+
+    def unaligned(a):
+        out = np.frombuffer(bytearray(a.nbytes + 1), dtype=np.float64, offset=1, count=a.size).reshape(a.shape)
+        out[...] = a
+        assert not out.flags.aligned and out.flags.c_contiguous
+        return out
+
+    u, _ = vf.direct(unaligned(x), unaligned(alpha), unaligned(source), sigma=sigma)
+    np.testing.assert_array_equal(u, u0)
+    u, _ = vf.Fmm("gaussian", sigma=sigma).evaluate(unaligned(x), alpha, source, targets=unaligned(x))
+    u1, _ = vf.Fmm("gaussian", sigma=sigma).evaluate(x, alpha, source, targets=x)
+    np.testing.assert_array_equal(u, u1)
