@@ -41,7 +41,9 @@
 //! ring's sampled core (3σ_c) fits inside its radius and, with images, the ring inside one sector
 //! of 360°/Z (its copies would overlap it); the scene has at most 3·10⁷ particles (about
 //! (2πR/h)·π(3σ_c/h)² per ring) and Z × that at most 3·10⁸ sources, Z ≤ 1000; `fmm_tolerance` is
-//! at least 1e-12 (what orders up to 20 reach in f64).
+//! at least 1e-12 (what orders up to 20 reach in f64); circulations are within ±1e140 m²/s, and
+//! the rings with the free stream's drift over the run (|U∞|·dt·steps) within 1e140 m of the
+//! origin (the engine bounds coordinates and strengths at 1e150).
 //!
 //! A panel-method case (`method = "bem"`: the propeller in open water, DESIGN §5.2); file paths
 //! are relative to the case file. The ranges in the comments are checked (by `propwake check`
@@ -658,6 +660,10 @@ const MAX_RADIAL_PANELS: usize = 200;
 /// sampled cross-section and the velocities the particles induce on top of the free stream.
 const MAX_REACH_M: f64 = 1e140;
 
+/// The largest ring circulation (m²/s): the particles' strengths Γ·(length) must stay well inside
+/// the engine's bound `vortex_fmm::sources::MAX_STRENGTH` = 1e150.
+const MAX_CIRCULATION_M2_S: f64 = 1e140;
+
 /// The longest wake in revolutions (K_T changes little beyond 3).
 const MAX_WAKE_REVOLUTIONS: f64 = 20.0;
 
@@ -1122,11 +1128,11 @@ impl VpmCase {
             let key = |k: &str| format!("vpm.rings[{i}].{k}");
             let radius = positive(&key("radius_m"), r.radius_m, "a ring radius > 0 in metres")?;
             let core = positive(&key("core_m"), r.core_m, "an effective core size > 0 in metres")?;
-            if !r.circulation_m2_s.is_finite() {
+            if !(r.circulation_m2_s.abs() <= MAX_CIRCULATION_M2_S) {
                 return Err(bad(
                     &key("circulation_m2_s"),
                     r.circulation_m2_s.to_string(),
-                    "a finite circulation",
+                    "a finite circulation within ±1e140 m²/s (the engine's strengths are bounded)",
                 ));
             }
             if core < sigma {
@@ -1481,6 +1487,8 @@ core_m = 0.1
         let fast = error_of(&GOOD.replace("h_m = 0.05", "h_m = 0.05\nfreestream_m_s = [1e300, 0, 0]"));
         assert!(fast.contains("vpm.freestream_m_s") && fast.contains("drift"), "{fast}");
         parse(&GOOD.replace("h_m = 0.05", "h_m = 0.05\nfreestream_m_s = [-1e6, 0, 0]")).unwrap();
+        let strong = error_of(&GOOD.replace("circulation_m2_s = 1.0", "circulation_m2_s = 1e300"));
+        assert!(strong.contains("vpm.rings[0].circulation_m2_s"), "{strong}");
         let far = error_of(&format!("{GOOD}centre_m = [1e145, 0.0, 0.0]\n"));
         assert!(far.contains("vpm.rings.centre_m"), "{far}");
     }
