@@ -78,8 +78,9 @@ enum Command {
         #[arg(long, default_value_t = 20_000,
               value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(3..=100_000_000))]
         particles: usize,
-        /// Core size σ / R.
-        #[arg(long, default_value_t = 0.02)]
+        /// Core size σ / R (the analytic u(z) is that of a thin ring: σ/R ≪ 1). A negative value
+        /// is taken as a value, so that the core-size check reports it.
+        #[arg(long, default_value_t = 0.02, allow_hyphen_values = true)]
         sigma: f64,
         /// Expansion order.
         #[arg(long, default_value_t = 8)]

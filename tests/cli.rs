@@ -859,3 +859,17 @@ fn an_undefined_efficiency_and_a_coarse_mesh_are_flagged() {
         "{warnings:?}"
     );
 }
+
+/// `propwake ring` takes a negative core size as a value and names it (clap read `-1` as an
+/// unknown flag); a small ring with the defaults runs.
+#[test]
+fn ring_reports_a_bad_core_size_by_value() {
+    let o = propwake()
+        .args(["ring", "--particles", "200", "--sigma", "-1"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("invalid core size -1"), "{err}");
+    let o = propwake().args(["ring", "--particles", "200"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
