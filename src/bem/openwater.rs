@@ -10,9 +10,10 @@
 //!   (Morino's condition). The pitch starts between the undisturbed inflow's V_A/n and the blade's
 //!   geometric pitch ([`OpenWater::wake_pitch_blend`]); each alignment iteration evaluates the
 //!   total velocity (inflow, body and wake, with images; the wake's vortex lines desingularised)
-//!   along each line over its first revolution, takes the local pitch 2πr u_x/(−u_θ), its median
-//!   per line and a quadratic fit in r over the lines, and relaxes the pitch by ½ toward it
-//!   (a force-free wake in the axial direction, radii kept: no contraction).
+//!   averaged around the circumference at stations along each line's first revolution, takes
+//!   the pitch a particle of that mean flow follows, 2πr⟨ū_x/ū_t⟩ ([`align`]), a quadratic fit in
+//!   r over the lines, and relaxes the pitch by ½ toward it (a force-free wake in the axial
+//!   direction, radii kept: no contraction).
 //! * **Loads.** p − p∞ = ½ρ(|V_in|² − |q|²) on each panel (steady Bernoulli in the blade frame),
 //!   friction ½ρ C_f |q| q A along the surface velocity with Schlichting's
 //!   C_f = (2 log₁₀ Re − 0.65)^(−2.3), Re = |q| s/ν, s the distance along the chord from the leading
@@ -380,7 +381,7 @@ pub fn open_water_with_hub<S: Section>(
         }
         iteration += 1;
         let field = InducedField::new(&mesh, &solution, &wake, &images);
-        align(&mut pitch, &wake, &te, &angles, hub.is_some(), &|x: Vec3, core: f64| {
+        align(&mut pitch, &te, ow.blades, hub.is_some(), &|x: Vec3, core: f64| {
             inflow(x) + field.velocity_with_core(x, core)
         });
         iteration_s.push(t_iteration.elapsed().as_secs_f64());
@@ -536,53 +537,56 @@ fn helical_wake(
     Wake::from_corners(mesh, &corners, &upper, &lower)
 }
 
-/// One wake-alignment step. The flow `velocity(x, core)` at the midpoint of each step of each
-/// wake line over the first revolution gives the local pitch 2πr u_x/(−u_θ) there; the trailing
-/// vortex lines get a core of half the local strip width (so that a line's own segments, through
-/// the point, add nothing, and a neighbour's are desingularised). Per line the median over the
-/// revolution (robust to a point that passes near another line), then over the lines a
-/// quadratic in r fitted by least squares (lines of independent pitch drift into each other:
-/// measured, the unsmoothed iteration diverges), relaxed by ½ toward the new pitch. With
-/// `root_on_hub` the root line (on the hub's surface) is not sampled.
+/// One wake-alignment step, from the slipstream's circumferential mean flow. Each line's pitch
+/// is the one a fluid particle of that mean flow takes over the line's first revolution: along
+/// the current helix (radius r, the trailing edge's), dx/dθ = r ū_x/ū_t, so
+/// $$P = 2\pi\,\Delta x/\Delta\theta = 2\pi r\,\langle \bar u_x/\bar u_t\rangle_\theta,$$
+/// the mean over [`ALIGN_STATIONS`] stations at equal angles over the revolution (u_t = −u·e_θ,
+/// the speed against the rotation). The bar is the mean of the flow `velocity(x, core)` at
+/// [`ALIGN_MEAN_POINTS`] = M points of the station's x and r, at the angles (j + ½)·2π/(M Z)
+/// from it: spread evenly over one blade spacing, none on this blade's sheet, with Z-fold
+/// periodicity the mean of 5M points around the circle. The vortex lines get a core of half the
+/// local strip width (another blade's sheet may pass near a point). This is the lifting-surface
+/// codes' alignment with the circumferentially averaged induced velocities (Greeley & Kerwin
+/// 1982, *SNAME Trans.* 90): the flow on the sheet itself, sampled before, is dominated near the
+/// trailing edge by the blade's camber and later by the neighbour sheets' lines (measured on the
+/// PPTC at J = 1: local pitches from 0 to 7 D along one line; validation/README.md). Then over
+/// the lines a quadratic in r fitted by least squares (lines of independent pitch drift into
+/// each other: measured, the unsmoothed iteration diverges), relaxed by ½ toward the new pitch.
+/// With `root_on_hub` the root line (on the hub's surface) is not sampled.
 fn align(
     pitch: &mut [f64],
-    wake: &Wake,
     te: &[Vec3],
-    angles: &[f64],
+    blades: usize,
     root_on_hub: bool,
     velocity: &(dyn Fn(Vec3, f64) -> Vec3 + Sync),
 ) {
-    let steps = angles.len() - 1;
     let strips = te.len() - 1;
-    let first_turn = angles.partition_point(|&a| a < TAU).clamp(1, steps);
-    // Line l's step k is edge 0 → 3 of strip l's panel k (vertex 0 on line l, 3 its next point),
-    // and edge 1 → 2 of strip l − 1's for the last line.
-    let samples: Vec<(Vec3, f64)> = (0..te.len())
-        .flat_map(|line| (0..first_turn).map(move |k| (line, k)))
-        .map(|(line, k)| {
-            let (strip, a, b) = if line < strips {
-                (line, 0, 3)
-            } else {
-                (strips - 1, 1, 2)
-            };
-            let v = &wake.panels[strip * steps + k].vertices;
-            let width = (te[strip + 1] - te[strip]).norm();
-            ((v[a] + v[b]) * 0.5, 0.5 * width)
-        })
-        .collect();
-    let measured: Vec<Option<f64>> = samples
+    let (stations, m) = (ALIGN_STATIONS, ALIGN_MEAN_POINTS);
+    let measured: Vec<Option<f64>> = (0..te.len())
+        .flat_map(|line| (0..stations).map(move |i| (line, i)))
+        .collect::<Vec<_>>()
         .into_par_iter()
-        .map(|(x, core)| {
-            let u = velocity(x, core);
-            let r = x.y.hypot(x.z);
-            let e_theta = Vec3::new(0.0, -x.z, x.y) / r;
-            let (ux, ut) = (u.x, -u.dot(&e_theta));
+        .map(|(line, i)| {
+            let p0 = te[line];
+            let (r, theta0) = (p0.y.hypot(p0.z), p0.z.atan2(p0.y));
+            let core = 0.5 * (te[line.min(strips - 1) + 1] - te[line.min(strips - 1)]).norm();
+            let a = TAU * (i as f64 + 0.5) / stations as f64;
+            let x = p0.x + pitch[line] * a / TAU;
+            let (mut ux, mut ut) = (0.0, 0.0);
+            for j in 0..m {
+                let theta = theta0 - a + TAU * (j as f64 + 0.5) / (m * blades) as f64;
+                let (sin, cos) = theta.sin_cos();
+                let u = velocity(Vec3::new(x, r * cos, r * sin), core);
+                ux += u.x;
+                ut += u.y * sin - u.z * cos;
+            }
             (ux > 0.0 && ut > 0.0).then(|| TAU * r * ux / ut)
         })
         .collect();
-    // Per line the median over the first revolution (robust to a sample near another line),
-    // then a quadratic in r fitted by least squares over the lines (a smooth radial
-    // distribution: free lines of independent pitch drift into each other).
+    // Per line the mean over the revolution, then a quadratic in r fitted by least squares over
+    // the lines (a smooth radial distribution: free lines of independent pitch drift into each
+    // other).
     let radius: Vec<f64> = te.iter().map(|p| p.y.hypot(p.z)).collect();
     let (r_lo, r_hi) = (radius[0], radius[radius.len() - 1]);
     let mut normal = [[0.0; 3]; 3];
@@ -590,7 +594,7 @@ fn align(
     // A root line on the hub lies on the hub's panels, where their influences are singular: it
     // takes the fitted pitch without a sample of its own.
     for line in usize::from(root_on_hub)..te.len() {
-        let mut values: Vec<f64> = measured[line * first_turn..(line + 1) * first_turn]
+        let values: Vec<f64> = measured[line * stations..(line + 1) * stations]
             .iter()
             .flatten()
             .copied()
@@ -598,12 +602,11 @@ fn align(
         if values.is_empty() {
             continue;
         }
-        values.sort_by(f64::total_cmp);
-        let median = values[values.len() / 2];
+        let mean = values.iter().sum::<f64>() / values.len() as f64;
         let t = (radius[line] - r_lo) / (r_hi - r_lo);
         let basis = [1.0, t, t * t];
         for a in 0..3 {
-            rhs[a] += basis[a] * median;
+            rhs[a] += basis[a] * mean;
             for b in 0..3 {
                 normal[a][b] += basis[a] * basis[b];
             }
@@ -621,6 +624,16 @@ fn align(
         }
     }
 }
+
+/// Stations per wake line over its first revolution at which [`align`] takes the mean flow (24
+/// moved K_T and 10K_Q by ≤ 0.05 % on the PPTC).
+const ALIGN_STATIONS: usize = 12;
+
+/// Points over one blade spacing whose mean is the circumferential mean flow of [`align`]. Two
+/// (at ¼ and ¾ of the spacing) cancel the blade frequency's first harmonic; on the PPTC, 4 or 8
+/// points moved K_T and 10K_Q by ≤ 0.15 % at J = 0.8–1.2, for twice and four times the time
+/// of the alignment.
+const ALIGN_MEAN_POINTS: usize = 2;
 
 /// The perturbation velocity field of a solved body, its wake and their images: every panel
 /// copy and its strengths, transformed once, for evaluation at many points.
@@ -1058,6 +1071,43 @@ mod tests {
         // Below the transition the friction is well below the fully turbulent plate's (the
         // model's point): at Re_x = 4e5, 1.05e-3 against 4.3e-3.
         assert!(model.cf(4e5) < 0.3 * Friction::Schlichting.cf(4e5));
+    }
+
+    /// The alignment's pitch is the transit pitch of the circumferential mean flow. In the field
+    /// u_x = U₀ + U₁x, u_t = Ωr(1 + B cos Zθ) (blade frame, lines from x = 0), a particle of the
+    /// mean flow advances Δx = ∫ r u_x/u_t dθ over a revolution, so the fixed point of the
+    /// alignment is P = 2π(U₀ + U₁P/2)/Ω, i.e. P* = 2πU₀/(Ω − πU₁), at every radius, whatever
+    /// the blade-frequency term B (the mean of M ≥ 2 points over a blade spacing cancels it
+    /// exactly). The stations' midpoint rule is exact for a linear u_x and the quadratic fit for
+    /// a constant, so only rounding and the relaxation's remainder (½ per iteration, 80
+    /// iterations) are left: 1e-12 relative. Samples bunched near the trailing edge give a pitch
+    /// nearer 2πU₀/Ω (−7 % here), and the flow at single points ⟨1/(1 + B cos Zθ)⟩ = 1/√(1 − B²)
+    /// (+15 % at B = ½).
+    #[test]
+    fn alignment_takes_the_transit_pitch_of_the_circumferential_mean_flow() {
+        let (u0, u1, omega, blades) = (3.0, 2.0, 90.0, 5);
+        let want = TAU * u0 / (omega - PI * u1);
+        let te: Vec<Vec3> = (0..6)
+            .map(|i| {
+                let r = 0.04 + 0.017 * i as f64;
+                Vec3::new(0.0, r * 0.3f64.cos(), r * 0.3f64.sin())
+            })
+            .collect();
+        for b in [0.0, 0.5] {
+            let flow = |x: Vec3, _core: f64| {
+                let theta = x.z.atan2(x.y);
+                let w = omega * (1.0 + b * (blades as f64 * theta).cos());
+                // u_t = −u·e_θ = w r: u = −w r e_θ = w (0, z, −y).
+                Vec3::new(u0 + u1 * x.x, w * x.z, -w * x.y)
+            };
+            let mut pitch = vec![0.2; te.len()];
+            for _ in 0..80 {
+                align(&mut pitch, &te, blades, false, &flow);
+            }
+            for p in &pitch {
+                assert!((p / want - 1.0).abs() < 1e-12, "B = {b}: {p} against {want}");
+            }
+        }
     }
 
     #[test]

@@ -108,6 +108,9 @@ pub fn pptc(quick: bool) -> Result<Value, String> {
     }
     let mut table_rows = Vec::new();
     let mut worst: f64 = 0.0;
+    // Each configuration's worst |ΔK_T|/3 % or |Δ10K_Q|/4 % at J = 0.8–1.2; `pass` is judged on
+    // the first (the case files' configuration).
+    let mut worst_by_config = vec![0.0f64; configs.len()];
     for (c, config) in configs.iter().enumerate() {
         let blade = Blade {
             table: &table,
@@ -123,8 +126,11 @@ pub fn pptc(quick: bool) -> Result<Value, String> {
             let r = open_water_with_hub(&blade, config.mesh.0, config.mesh.1, &ow, config.hub.then_some(&hub))
                 .map_err(|e| e.to_string())?;
             let (dkt, dkq) = (r.kt / kt_exp - 1.0, 10.0 * r.kq / kq10_exp - 1.0);
-            if c == 0 && (0.79..=1.21).contains(&j) {
-                worst = worst.max((dkt.abs() / 0.03).max(dkq.abs() / 0.04));
+            if (0.79..=1.21).contains(&j) {
+                worst_by_config[c] = worst_by_config[c].max((dkt.abs() / 0.03).max(dkq.abs() / 0.04));
+                if c == 0 {
+                    worst = worst_by_config[0];
+                }
             }
             eprintln!(
                 "{}, J = {j}: KT {:.4} ({:+.1} %), 10KQ {:.4} ({:+.1} %), {:.1} s",
@@ -216,6 +222,8 @@ pub fn pptc(quick: bool) -> Result<Value, String> {
         "reference": "SVA open-water test, blades only (smp'11 Table 4, n = 15 1/s); goal |ΔKT| ≤ 3 %, |Δ10KQ| ≤ 4 % at J = 0.8–1.2 (no hub, rake downstream)",
         "value": value,
         "rel_err": worst, "goal": 1.0, "pass": worst <= 1.0, "quick": quick,
+        "goal_by_config": configs.iter().zip(&worst_by_config).map(|(c, &w)| json!({
+            "config": c.name, "rel_err": w, "pass": w <= 1.0})).collect::<Vec<_>>(),
         "mesh": format!("{} chordwise × {} radial per blade (+ caps)", 2 * paper_mesh.0, paper_mesh.1),
         "points": table_rows,
         "study_J1": study,
