@@ -568,6 +568,9 @@ fn align(
         .collect::<Vec<_>>()
         .into_par_iter()
         .map(|(line, i)| {
+            if root_on_hub && line == 0 {
+                return None;
+            }
             let p0 = te[line];
             let (r, theta0) = (p0.y.hypot(p0.z), p0.z.atan2(p0.y));
             let core = 0.5 * (te[line.min(strips - 1) + 1] - te[line.min(strips - 1)]).norm();
@@ -1080,9 +1083,9 @@ mod tests {
     /// the blade-frequency term B (the mean of M ≥ 2 points over a blade spacing cancels it
     /// exactly). The stations' midpoint rule is exact for a linear u_x and the quadratic fit for
     /// a constant, so only rounding and the relaxation's remainder (½ per iteration, 80
-    /// iterations) are left: 1e-12 relative. Samples bunched near the trailing edge give a pitch
-    /// nearer 2πU₀/Ω (−7 % here), and the flow at single points ⟨1/(1 + B cos Zθ)⟩ = 1/√(1 − B²)
-    /// (+15 % at B = ½).
+    /// iterations) are left: 1e-12 relative. Samples all at the trailing edge would give 2πU₀/Ω
+    /// (−7 % here), and the flow at single points about ⟨1/(1 + B cos Zθ)⟩ = 1/√(1 − B²) times
+    /// P* (measured with one point per station: +16 % at B = ½).
     #[test]
     fn alignment_takes_the_transit_pitch_of_the_circumferential_mean_flow() {
         let (u0, u1, omega, blades) = (3.0, 2.0, 90.0, 5);

@@ -107,7 +107,6 @@ pub fn pptc(quick: bool) -> Result<Value, String> {
         });
     }
     let mut table_rows = Vec::new();
-    let mut worst: f64 = 0.0;
     // Each configuration's worst |ΔK_T|/3 % or |Δ10K_Q|/4 % at J = 0.8–1.2; `pass` is judged on
     // the first (the case files' configuration).
     let mut worst_by_config = vec![0.0f64; configs.len()];
@@ -128,9 +127,6 @@ pub fn pptc(quick: bool) -> Result<Value, String> {
             let (dkt, dkq) = (r.kt / kt_exp - 1.0, 10.0 * r.kq / kq10_exp - 1.0);
             if (0.79..=1.21).contains(&j) {
                 worst_by_config[c] = worst_by_config[c].max((dkt.abs() / 0.03).max(dkq.abs() / 0.04));
-                if c == 0 {
-                    worst = worst_by_config[0];
-                }
             }
             eprintln!(
                 "{}, J = {j}: KT {:.4} ({:+.1} %), 10KQ {:.4} ({:+.1} %), {:.1} s",
@@ -213,6 +209,7 @@ pub fn pptc(quick: bool) -> Result<Value, String> {
                 "dKQ10_rel": 10.0 * r.kq / kq10_exp - 1.0, "n_panels": r.n_panels, "kt_history": r.kt_history, "t_s": r.t_s}));
         }
     }
+    let worst = worst_by_config[0];
     let value = table_rows
         .iter()
         .find(|r| r["config"] == configs[0].name && (r["J"].as_f64().unwrap_or(0.0) - 1.0).abs() < 1e-9)
