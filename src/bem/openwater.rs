@@ -11,7 +11,7 @@
 //!   geometric pitch ([`OpenWater::wake_pitch_blend`]); each alignment iteration evaluates the
 //!   total velocity (inflow, body and wake, with images; the wake's vortex lines desingularised)
 //!   averaged around the circumference at stations along each line's first revolution, takes
-//!   the pitch a particle of that mean flow follows, 2πr⟨ū_x/ū_t⟩ ([`align`]), a quadratic fit in
+//!   the pitch a particle of that mean flow follows, 2πr⟨ū_x/ū_t⟩ (`align`), a quadratic fit in
 //!   r over the lines, and relaxes the pitch by ½ toward it (a force-free wake in the axial
 //!   direction, radii kept: no contraction).
 //! * **Loads.** p − p∞ = ½ρ(|V_in|² − |q|²) on each panel (steady Bernoulli in the blade frame),
