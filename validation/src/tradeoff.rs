@@ -9,9 +9,10 @@
 //! the choice has settled) to that of the best fixed setting meeting ε; goal ≤ 1.5, and every
 //! tolerance-mode result must meet ε. The sweep finds the best fixed setting; the ratio's two
 //! times are then taken afresh, alternately (one evaluation of the best fixed setting, one settled
-//! tolerance-mode call, `repeats` times; medians), since the least of many noisy sweep timings is
-//! biased low. At N = 1e4 every time is a median of 5 (five evaluations per fixed setting;
-//! tolerance mode's calls 3 to 7), since single timings there scatter by up to 2×. The table
+//! tolerance-mode call, 15 times at N = 1e4 and once beyond; medians), since the least of many
+//! noisy sweep timings is biased low. At N = 1e4 every sweep time is a median of 5 (five
+//! evaluations per fixed setting; tolerance mode's calls 3 to 7), since single timings there
+//! scatter by up to 2×. The table
 //! keeps the sweep's time of the best setting and tolerance mode's own settled median as well.
 
 use std::fmt::Write as _;
@@ -35,6 +36,10 @@ struct Group {
     /// 0.02–0.6 s and single timings scatter by up to 2× on this machine, so the best of 45
     /// single timings would be a lucky one.
     repeats: usize,
+    /// Alternating pairs (best fixed setting, settled tolerance-mode call) whose medians give the
+    /// ratio. At N = 1e4, 5 pairs left the ratio of two 0.02–0.1 s medians at the mercy of this
+    /// machine's bursts: rows moved between 1.1 and 1.8 from one full run to the next.
+    paired: usize,
 }
 
 /// Targets at which every run's error is measured: all of them up to N = 1e5 (the reference
@@ -71,6 +76,7 @@ fn plan(quick: bool, n_max: Option<usize>) -> Vec<Group> {
                 eps: vec![1e-3, 1e-6],
                 calls: 2,
                 repeats: 1,
+                paired: 1,
             });
         }
         return groups;
@@ -87,16 +93,11 @@ fn plan(quick: bool, n_max: Option<usize>) -> Vec<Group> {
                 eps: vec![1e-3, 1e-6, 1e-9],
                 calls: 3,
                 repeats: 5,
+                paired: 15,
             });
         }
     }
-    let mid: Vec<(Distribution, f64)> = vec![
-        (Distribution::Uniform, 0.5),
-        (Distribution::Uniform, 1.0),
-        (Distribution::Uniform, 4.0),
-        (Distribution::Helix, 1.0),
-        (Distribution::Sheet, 1.0),
-    ];
+    let mid = dists.iter().flat_map(|&d| [0.5, 1.0, 4.0].map(|s| (d, s)));
     for (dist, s) in mid {
         groups.push(Group {
             n: 100_000,
@@ -108,6 +109,7 @@ fn plan(quick: bool, n_max: Option<usize>) -> Vec<Group> {
             eps: vec![1e-3, 1e-6, 1e-9],
             calls: 3,
             repeats: 1,
+            paired: 1,
         });
     }
     for dist in [Distribution::Uniform, Distribution::Helix] {
@@ -125,6 +127,7 @@ fn plan(quick: bool, n_max: Option<usize>) -> Vec<Group> {
             eps: vec![1e-3, 1e-6],
             calls: 2,
             repeats: 1,
+            paired: 1,
         });
     }
     groups.retain(|g| n_max.is_none_or(|m| g.n <= m));
@@ -255,13 +258,13 @@ pub fn run(quick: bool, n_max: Option<usize>) -> Result<Value, String> {
             // The sweep's best time is the least of some 45 noisy medians, so it is biased low
             // (at N = 1e4, where single timings scatter by ±30 %, by up to 1.5×), and it was taken
             // minutes before tolerance mode ran. The ratio compares fresh timings instead: the best
-            // fixed setting and tolerance mode's settled calls, alternately, `repeats` of each.
+            // fixed setting and tolerance mode's settled calls, alternately, `paired` of each.
             let paired = match best {
                 Some(b) => {
                     let setting = (b.order, b.theta, b.leaf);
                     let mut fixed_times = Vec::new();
                     let mut tol_times = Vec::new();
-                    for _ in 0..g.repeats.max(1) {
+                    for _ in 0..g.paired.max(1) {
                         fmm.set_params(FmmParams {
                             order: setting.0,
                             theta: setting.1,
